@@ -16,13 +16,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pipeline.dataset import read_rows_sidecar
 from pipeline.errors import InputError
 from pipeline.features import ApMatch
 from pipeline.fingerprints import FingerprintTable
-from pipeline.metrics import Metrics, compute_metrics, euclidean_errors
-from pipeline.modeldir import Localizer
-from pipeline.splits import DEFAULT_BLOCK_M, Split, make_split
-from pipeline.train import EpochCallback, TrainConfig, train_localizer
+from pipeline.metrics import Metrics, PlaceMetrics, compute_metrics, euclidean_errors, place_metrics
+from pipeline.modeldir import Localizer, Prediction
+from pipeline.places import Places, places_of
+from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, Split, make_split
+from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 
 # Column names accepted for the true position in the sidecar (first pair found wins).
 TRUTH_COLUMNS = (("true_x", "true_y"), ("gt_x", "gt_y"), ("X_True", "Y_True"))
@@ -38,6 +40,9 @@ class Evaluation:
     metrics: Metrics  # against the table's positions
     truth: np.ndarray | None = None  # (n, 2) true positions (simulation)
     metrics_truth: Metrics | None = None
+    places: Places = field(default_factory=Places)  # the rows' true floors/buildings
+    prediction: Prediction | None = None  # with the predicted floors/buildings
+    metrics_places: PlaceMetrics | None = None  # multi-floor/-building data
 
     @property
     def errors(self) -> np.ndarray:
@@ -56,13 +61,9 @@ class Evaluation:
         }
         if self.metrics_truth is not None:
             out["vs_truth"] = self.metrics_truth.to_dict()
+        if self.metrics_places is not None:
+            out["places"] = self.metrics_places.to_dict()
         return out
-
-
-def truth_sidecar_path(csv_path: str | Path) -> Path:
-    """Where the export puts the per-row extras of a CSV: ``<dir>/<stem>.rows.csv``."""
-    p = Path(csv_path)
-    return p.with_name(p.stem + ".rows.csv")
 
 
 def read_truth(csv_path: str | Path, n_rows: int) -> np.ndarray | None:
@@ -73,49 +74,83 @@ def read_truth(csv_path: str | Path, n_rows: int) -> np.ndarray | None:
     Raises:
         InputError: a sidecar whose row count differs from the CSV's.
     """
-    path = truth_sidecar_path(csv_path)
-    if not path.is_file():
-        return None
-    try:
-        frame = pd.read_csv(path)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
-        raise InputError(f"{path}: unreadable sidecar ({str(exc).splitlines()[0]})") from None
-    for cx, cy in TRUTH_COLUMNS:
-        if cx in frame.columns and cy in frame.columns:
-            if len(frame) != n_rows:
-                raise InputError(f"{path}: {len(frame)} rows but the CSV has {n_rows}")
-            truth = frame[[cx, cy]].apply(pd.to_numeric, errors="coerce").to_numpy(float)
-            return None if np.isnan(truth).all() else truth
-    return None
+    return _truth(read_rows_sidecar(csv_path, n_rows))
 
 
 def truth_from_extras(table: FingerprintTable) -> np.ndarray | None:
-    """True positions carried in `table.extras` (same column names as the sidecar), if any."""
+    """True positions carried in `table.extras` (the sidecar's columns), if any."""
+    return _truth(table.extras)
+
+
+def _truth(frame: pd.DataFrame) -> np.ndarray | None:
     for cx, cy in TRUTH_COLUMNS:
-        if cx in table.extras.columns and cy in table.extras.columns:
-            return table.extras[[cx, cy]].to_numpy(float)
+        if cx in frame.columns and cy in frame.columns:
+            truth = frame[[cx, cy]].apply(pd.to_numeric, errors="coerce").to_numpy(float)
+            return None if np.isnan(truth).all() else truth
     return None
 
 
 def evaluate(localizer: Localizer, table: FingerprintTable, truth: np.ndarray | None = None) -> Evaluation:
     """Predict every row of `table` and score it (APs matched by name; see `features.match_columns`).
 
+    Rows with floors/buildings (the rows sidecar) are also scored on them: floor and building hit
+    rates and the competition error (`metrics.place_metrics`); a model trained on one floor has
+    no floor to predict, and its floor is taken as the test rows' only one.
+
     Raises:
-        InputError: an empty table or no AP in common with the model.
+        InputError: an empty table, no AP in common with the model, or a test set of buildings
+            the model has never seen.
     """
     if len(table) == 0:
         raise InputError("no rows to evaluate")
     if np.isnan(table.rssi).all():
         raise InputError("no AP is heard in any row (every RSSI column is empty): nothing to evaluate")
-    pred, info = localizer.predict_table(table)
-    ev = Evaluation(info, pred, np.asarray(table.xy, float), compute_metrics(table.xy, pred))
+    places = places_of(table)
+    _check_buildings(localizer, places)
+    pred, info = localizer.predict_table_full(table)
+    ev = Evaluation(info, pred.xy, np.asarray(table.xy, float), compute_metrics(table.xy, pred.xy),
+                    places=places, prediction=pred)
+    floors = places.floor is not None and (places.n_floors > 1 or pred.floor is not None)
+    buildings = places.building is not None and (places.n_buildings > 1 or pred.building is not None)
+    if floors or buildings:
+        floor_pred = pred.floor if pred.floor is not None else _only(localizer, "floors")
+        building_pred = pred.building if pred.building is not None else _only(localizer, "buildings")
+        ev.metrics_places = place_metrics(
+            ev.errors, places.floor if floors else None,
+            _broadcast(floor_pred, len(table)) if floors else None,
+            places.building if buildings else None,
+            _broadcast(building_pred, len(table)) if buildings else None)
     if truth is not None:
         truth = np.asarray(truth, float).reshape(-1, 2)
         ok = ~np.isnan(truth).any(axis=1)
         if ok.any():
             ev.truth = truth
-            ev.metrics_truth = compute_metrics(truth[ok], pred[ok])
+            ev.metrics_truth = compute_metrics(truth[ok], pred.xy[ok])
     return ev
+
+
+def _only(localizer: Localizer, what: str) -> object:
+    """The one floor/building of a model trained on one (from its training summary), else None."""
+    seen = localizer.meta.get("places_seen", {}).get(what)
+    return seen[0] if seen and len(seen) == 1 else None
+
+
+def _broadcast(value: object, n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray):
+        return value
+    return np.full(n, value, dtype=object if isinstance(value, str) else np.int64)
+
+
+def _check_buildings(localizer: Localizer, places: Places) -> None:
+    known = localizer.meta.get("places_seen", {}).get("buildings")
+    if not known or places.building is None:
+        return
+    test = sorted(set(places.building.tolist()))
+    if not set(test) & set(known):
+        raise InputError(f"the data's building(s) {', '.join(test[:5])} are not among the model's "
+                         f"({', '.join(known[:5])}): a test file from another building?")
 
 
 @dataclass
@@ -139,7 +174,7 @@ class Experiment:
 def holdout_experiment(
     table: FingerprintTable,
     config: TrainConfig,
-    split_kind: str = "random",
+    split_kind: str = DEFAULT_SPLIT,
     *,
     test_fraction: float = 0.2,
     block_m: float = DEFAULT_BLOCK_M,
@@ -148,13 +183,15 @@ def holdout_experiment(
     split: Split | None = None,
     on_epoch_end: EpochCallback | None = None,
     cancel: threading.Event | None = None,
+    progress: Progress | None = None,
 ) -> Experiment:
     """Split `table`, train on the training rows, evaluate on the test rows.
 
     Args:
         table: all reference points.
         config: what to train.
-        split_kind: "random" | "block" (also used for the DNN's validation rows).
+        split_kind: "block" | "location" | "session" | "random" (also the kind of the DNN's
+            validation rows).
         test_fraction: share of rows held out (0 = train on everything, no evaluation).
         block_m: block size of the blocked split.
         split_seed: seed of the split (default: config.seed), so models compared on one split
@@ -163,13 +200,17 @@ def holdout_experiment(
         split: use this split instead of making one (identical splits across model kinds).
         on_epoch_end: DNN progress callback.
         cancel: DNN cancellation event.
+        progress: (text, fraction) reports of the auto model's cross-validation.
     """
     if split is None:
         seed = config.seed if split_seed is None else split_seed
-        split = make_split(split_kind, table.xy, test_fraction, seed, block_m)
+        places = places_of(table)
+        sessions = table.extras["session"].to_numpy() if "session" in table.extras.columns else None
+        split = make_split(split_kind, table.xy, test_fraction, seed, block_m,
+                           place_keys=places.keys(len(table)) if places.known else None, sessions=sessions)
     train_rows = table.subset(split.train)
     loc = train_localizer(train_rows, config, val_kind=split.kind, block_m=block_m,
-                          on_epoch_end=on_epoch_end, cancel=cancel)
+                          on_epoch_end=on_epoch_end, cancel=cancel, progress=progress)
     ev = None
     if len(split.test):
         ev = evaluate(loc, table.subset(split.test), None if truth is None else np.asarray(truth)[split.test])

@@ -9,9 +9,15 @@ Normalisations (`FeatureSpec.norm`):
 - ``"scale"`` (default): ``(rssi - fill) / -fill`` — unheard = 0, −30 dBm ≈ 0.7; fixed, so it needs
   no training statistics and treats every AP alike.
 - ``"zscore"``: per-AP mean and standard deviation of the filled training matrix.
-- ``"powed"``: Torres-Sospedra's exponential representation ``((rssi - fill) / -fill) ** e``,
+- ``"powed"``: Torres-Sospedra's powed representation ``((rssi - fill) / -fill) ** e``,
   which stretches strong signals and flattens weak ones (helps KNN on phone datasets).
+- ``"exponential"``: Torres-Sospedra's exponential representation
+  ``exp((rssi - fill) / 24) / exp(-fill / 24)`` (α = 24 dB): like powed, a stronger stretch.
 - ``"none"``: raw dBm with the fill value.
+
+("scale" is Torres-Sospedra's *positive* representation divided by −fill; the four together are
+the representations of J. Torres-Sospedra et al., "Comprehensive analysis of distance and
+similarity measures for Wi-Fi fingerprinting indoor positioning systems", ESWA 2015.)
 
 RSSI below the fill value is clipped to it (it carries no more information than "unheard").
 """
@@ -28,7 +34,8 @@ from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
 
 PAPER_FILL_DBM = -100.0
-NORMS = ("scale", "zscore", "powed", "none")
+NORMS = ("scale", "zscore", "powed", "exponential", "none")
+EXPONENTIAL_ALPHA_DB = 24.0  # Torres-Sospedra et al.'s alpha
 
 
 @dataclass(frozen=True)
@@ -106,13 +113,20 @@ def fit_spec(table: FingerprintTable, *, fill_value: float = PAPER_FILL_DBM, nor
     if not keep.any():
         raise InputError("no AP was heard in the training rows")
     bssids = tuple(b for b, k in zip(table.bssids, keep, strict=True) if k)
-    spec = FeatureSpec(bssids, float(fill_value), norm)
-    if norm == "zscore":
-        filled = _fill(table.rssi[:, keep], fill_value)
-        std = filled.std(axis=0)
-        std[std < 1e-6] = 1.0  # a constant column: centre it, do not blow it up
-        spec = FeatureSpec(bssids, float(fill_value), norm, tuple(filled.mean(axis=0)), tuple(std))
-    return spec
+    return with_norm(FeatureSpec(bssids, float(fill_value), "none"), norm, table.rssi[:, keep])
+
+
+def with_norm(spec: FeatureSpec, norm: str, rssi: np.ndarray) -> FeatureSpec:
+    """`spec` (same APs and fill) with normalisation `norm`; `rssi` = training rows in spec order
+    (only zscore learns from them)."""
+    if norm not in NORMS:
+        raise InputError(f"unknown normalisation {norm!r} (choose from {', '.join(NORMS)})")
+    if norm != "zscore":
+        return FeatureSpec(spec.bssids, spec.fill_value, norm)
+    filled = _fill(np.asarray(rssi, float), spec.fill_value)
+    std = filled.std(axis=0)
+    std[std < 1e-6] = 1.0  # a constant column: centre it, do not blow it up
+    return FeatureSpec(spec.bssids, spec.fill_value, norm, tuple(filled.mean(axis=0)), tuple(std))
 
 
 def match_columns(spec: FeatureSpec, table: FingerprintTable) -> tuple[np.ndarray, ApMatch]:
@@ -163,6 +177,9 @@ def transform(spec: FeatureSpec, rssi: np.ndarray) -> np.ndarray:
         out = (filled - spec.fill_value) / -spec.fill_value
     elif spec.norm == "powed":
         out = ((filled - spec.fill_value) / -spec.fill_value) ** math.e
+    elif spec.norm == "exponential":
+        alpha = EXPONENTIAL_ALPHA_DB
+        out = np.exp((filled - spec.fill_value) / alpha) / math.exp(-spec.fill_value / alpha)
     elif spec.norm == "zscore":
         out = (filled - np.asarray(spec.mean)) / np.asarray(spec.std)
     else:

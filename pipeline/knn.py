@@ -1,8 +1,13 @@
-"""K-nearest-neighbour position regressors (the field's baselines), numpy only.
+"""K-nearest-neighbour position regressors and label votes (the field's baselines).
 
-KNN: the mean position of the k training fingerprints nearest in feature space (Euclidean).
-WKNN: the same k, weighted by 1 / (distance + eps), so an exact match dominates.
-Ties in distance are broken by training-row order (stable), so predictions are reproducible.
+KNN: the mean position of the k training fingerprints nearest in feature space. WKNN: the same k,
+weighted by 1 / (distance + eps), so an exact match dominates. Distances (`METRICS`):
+Euclidean, Manhattan and Sørensen (Bray–Curtis, ``Σ|a−b| / Σ|a+b|``), the three that
+Torres-Sospedra et al. (ESWA 2015) found to matter on fingerprint data; Sørensen with the powed
+representation was their best overall. Distances come from scikit-learn's `pairwise_distances`
+(the field's standard implementation); the k nearest are then picked here with ties broken by
+training-row order, so predictions are reproducible (sklearn's own neighbour search does not
+promise an order among equal distances).
 """
 
 from __future__ import annotations
@@ -10,9 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from sklearn.metrics import pairwise_distances
 
 WEIGHT_EPS = 1e-6  # feature units; keeps an exact match finite in WKNN
 SMALL_BATCH = 64
+METRICS = ("euclidean", "manhattan", "braycurtis")
 
 
 @dataclass
@@ -22,12 +29,14 @@ class KNNRegressor:
     Attributes:
         k: neighbours used (capped at the number of training rows).
         weighted: WKNN (inverse-distance weights) instead of the plain mean.
+        metric: one of `METRICS`.
         features: (n, m) float32 training inputs (after `pipeline.features.transform`).
         positions: (n, 2) float64 training positions.
     """
 
     k: int = 3
     weighted: bool = False
+    metric: str = "euclidean"
     features: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
     positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     _train: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), init=False, repr=False)
@@ -36,6 +45,8 @@ class KNNRegressor:
     def fit(self, features: np.ndarray, positions: np.ndarray) -> KNNRegressor:
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.metric not in METRICS:
+            raise ValueError(f"unknown distance {self.metric!r} (choose from {', '.join(METRICS)})")
         if len(features) == 0 or len(features) != len(positions):
             raise ValueError("KNN needs one position per training fingerprint (and at least one)")
         self.features = np.asarray(features, dtype=np.float32)
@@ -44,20 +55,27 @@ class KNNRegressor:
         self._t2 = (self._train**2).sum(axis=1)
         return self
 
-    def neighbours(self, queries: np.ndarray, chunk: int = 1024) -> tuple[np.ndarray, np.ndarray]:
-        """Indices (q, k) and Euclidean distances (q, k) of the nearest training rows, nearest first."""
-        n = len(self.features)
-        k = min(self.k, n)
+    def distances(self, queries: np.ndarray) -> np.ndarray:
+        """(q, n) distances from each query to every training row."""
+        q = np.asarray(queries, dtype=np.float64)
+        if self.metric != "euclidean":
+            return pairwise_distances(q, self._train, metric=self.metric)
+        # A few queries (the online phase): einsum, not BLAS — a multi-threaded BLAS call on a
+        # busy 2-core robot costs 10–20 ms of thread wake-ups for a 0.2 ms product.
+        dot = np.einsum("ij,kj->ik", q, self._train) if len(q) <= SMALL_BATCH else q @ self._train.T
+        d2 = (q**2).sum(axis=1)[:, None] - 2.0 * dot + self._t2[None, :]
+        return np.sqrt(np.maximum(d2, 0.0))
+
+    def neighbours(self, queries: np.ndarray, k: int | None = None,
+                   chunk: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+        """Indices (q, k) and distances (q, k) of the nearest training rows, nearest first."""
+        k = min(self.k if k is None else k, len(self.features))
         idx_out, dist_out = [], []
         for start in range(0, len(queries), chunk):
-            q = np.asarray(queries[start:start + chunk], dtype=np.float64)
-            # A few queries (the online phase): einsum, not BLAS — a multi-threaded BLAS call on a
-            # busy 2-core robot costs 10–20 ms of thread wake-ups for a 0.2 ms product.
-            dot = np.einsum("ij,kj->ik", q, self._train) if len(q) <= SMALL_BATCH else q @ self._train.T
-            d2 = (q**2).sum(axis=1)[:, None] - 2.0 * dot + self._t2[None, :]
-            np.maximum(d2, 0.0, out=d2)
-            idx_out.append(_k_smallest(d2, k))
-            dist_out.append(np.sqrt(np.take_along_axis(d2, idx_out[-1], axis=1)))
+            d = self.distances(queries[start:start + chunk])
+            d = np.nan_to_num(d, nan=np.inf)  # Bray–Curtis of two all-zero rows is 0/0
+            idx_out.append(_k_smallest(d, k))
+            dist_out.append(np.take_along_axis(d, idx_out[-1], axis=1))
         if not idx_out:
             return np.zeros((0, k), np.int64), np.zeros((0, k))
         return np.concatenate(idx_out), np.concatenate(dist_out)
@@ -65,22 +83,45 @@ class KNNRegressor:
     def predict(self, queries: np.ndarray) -> np.ndarray:
         """(q, 2) positions for (q, m) query features."""
         idx, dist = self.neighbours(queries)
-        pos = self.positions[idx]  # (q, k, 2)
-        if not self.weighted:
-            return pos.mean(axis=1)
-        w = 1.0 / (dist + WEIGHT_EPS)
-        return (pos * w[:, :, None]).sum(axis=1) / w.sum(axis=1, keepdims=True)
+        return weighted_mean(self.positions[idx], dist, self.weighted)
 
 
-def _k_smallest(d2: np.ndarray, k: int) -> np.ndarray:
+def neighbour_weights(dist: np.ndarray, weighted: bool) -> np.ndarray:
+    """(q, k) weights of the neighbours: 1 (KNN) or 1 / (distance + eps) (WKNN)."""
+    dist = np.where(np.isfinite(dist), dist, 1e12)
+    return 1.0 / (dist + WEIGHT_EPS) if weighted else np.ones_like(dist)
+
+
+def weighted_mean(values: np.ndarray, dist: np.ndarray, weighted: bool) -> np.ndarray:
+    """Per query, the (weighted) mean of its neighbours' (q, k, d) values → (q, d)."""
+    w = neighbour_weights(dist, weighted)
+    return (values * w[:, :, None]).sum(axis=1) / w.sum(axis=1, keepdims=True)
+
+
+def vote(labels: np.ndarray, dist: np.ndarray, weighted: bool) -> np.ndarray:
+    """Per query, the label with the largest (weighted) share of its (q, k) neighbours' labels.
+
+    A tie goes to the label of the nearer neighbour (the first among the tied ones in `labels`).
+    """
+    w = neighbour_weights(dist, weighted)
+    out = np.empty(len(labels), dtype=labels.dtype)
+    for r in range(len(labels)):
+        values, first, inverse = np.unique(labels[r], return_index=True, return_inverse=True)
+        score = np.bincount(inverse.ravel(), weights=w[r], minlength=len(values))
+        best = np.flatnonzero(score >= score.max() - 1e-12)
+        out[r] = values[best[np.argmin(first[best])]]
+    return out
+
+
+def _k_smallest(d: np.ndarray, k: int) -> np.ndarray:
     """Per row, the indices of the k smallest values, ordered by (value, index) — stable ties."""
-    n = d2.shape[1]
+    n = d.shape[1]
     if k >= n or n <= 64:
-        return np.argsort(d2, axis=1, kind="stable")[:, :k]
-    part = np.argpartition(d2, k - 1, axis=1)[:, :k]
-    kth = np.take_along_axis(d2, part, axis=1).max(axis=1)
-    out = np.empty((len(d2), k), np.int64)
-    for r in range(len(d2)):
-        cand = np.flatnonzero(d2[r] <= kth[r])  # every row tied with the k-th is a candidate
-        out[r] = cand[np.lexsort((cand, d2[r, cand]))][:k]
+        return np.argsort(d, axis=1, kind="stable")[:, :k]
+    part = np.argpartition(d, k - 1, axis=1)[:, :k]
+    kth = np.take_along_axis(d, part, axis=1).max(axis=1)
+    out = np.empty((len(d), k), np.int64)
+    for r in range(len(d)):
+        cand = np.flatnonzero(d[r] <= kth[r])  # every row tied with the k-th is a candidate
+        out[r] = cand[np.lexsort((cand, d[r, cand]))][:k]
     return out

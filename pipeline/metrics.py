@@ -71,3 +71,49 @@ def _pair(true_xy: np.ndarray, pred_xy: np.ndarray) -> tuple[np.ndarray, np.ndar
     if t.shape != p.shape:
         raise ValueError(f"shape mismatch: true {t.shape}, predicted {p.shape}")
     return t, p
+
+
+# The field's competition error (EvAAL/IPIN offline track on UJIIndoorLoc): the 2D distance plus
+# 4 m for every floor of difference and 50 m for a wrong building.
+FLOOR_PENALTY_M = 4.0
+BUILDING_PENALTY_M = 50.0
+
+
+@dataclass(frozen=True)
+class PlaceMetrics:
+    """Floor and building hits beside the 2D error (multi-floor / multi-building data)."""
+
+    n: int
+    floor_hit_rate: float | None  # share of rows on the right floor (None: no floors)
+    building_hit_rate: float | None
+    competition_mean: float  # mean of 2D + 4 m × |Δfloor| + 50 m × wrong building
+    competition_median: float
+    competition_p95: float
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        return asdict(self)
+
+
+def competition_errors(errors_2d: np.ndarray, floor_true: np.ndarray | None = None,
+                       floor_pred: np.ndarray | None = None, building_true: np.ndarray | None = None,
+                       building_pred: np.ndarray | None = None) -> np.ndarray:
+    """Per row: 2D error + FLOOR_PENALTY_M per floor missed + BUILDING_PENALTY_M if the building is wrong."""
+    out = np.asarray(errors_2d, float).copy()
+    if floor_true is not None and floor_pred is not None:
+        out += FLOOR_PENALTY_M * np.abs(np.asarray(floor_pred, float) - np.asarray(floor_true, float))
+    if building_true is not None and building_pred is not None:
+        out += BUILDING_PENALTY_M * (np.asarray(building_pred) != np.asarray(building_true))
+    return out
+
+
+def place_metrics(errors_2d: np.ndarray, floor_true: np.ndarray | None, floor_pred: np.ndarray | None,
+                  building_true: np.ndarray | None, building_pred: np.ndarray | None) -> PlaceMetrics:
+    """Floor/building hit rates and the competition error; raises ValueError on no rows."""
+    e = competition_errors(errors_2d, floor_true, floor_pred, building_true, building_pred)
+    if len(e) == 0:
+        raise ValueError("no points to score")
+    fh = None if floor_true is None or floor_pred is None else float(np.mean(floor_pred == floor_true))
+    bh = None if building_true is None or building_pred is None else float(
+        np.mean(np.asarray(building_pred) == np.asarray(building_true)))
+    return PlaceMetrics(len(e), fh, bh, float(e.mean()), float(np.percentile(e, 50)),
+                        float(np.percentile(e, 95)))

@@ -1,18 +1,23 @@
 """A trained localiser and its directory on disk.
 
-A `Localizer` = the feature spec (AP order, fill value, input normalisation) + one estimator
-(the paper's DNN or a KNN/WKNN regressor) + metadata (training configuration, seed, dataset hash,
-evaluation metrics). Its directory (DESIGN.md "Model directory"):
+A `Localizer` = the AP order and fill value (`FeatureSpec`) + a position regressor (a tree of
+`pipeline.estimators` parts: a KNN, a DNN ensemble, a blend of both, one per building) + an
+optional floor/building classifier + metadata (training configuration, seed, dataset hash,
+model-selection table, evaluation metrics). Its directory (DESIGN.md "Model directory"):
 
-- ``model.json``: everything but the weights, human-readable.
-- ``model.pt`` (DNN): the network's state_dict, loadable with ``torch.load(..., weights_only=True)``.
-- ``fingerprints.npz`` (KNN/WKNN): the training features (float32) and positions (float64).
+- ``model.json``: everything but the weights, human-readable (format version 2: ``regressor``
+  and ``places`` describe the part tree; version-1 directories, one DNN or KNN, still load).
+- ``model.pt``: every network's state_dict in one dict (keys ``<part>.m<i>.net.<j>.*``; version
+  1: the one network's ``net.<j>.*``), loadable with ``torch.load(..., weights_only=True)``.
+- ``fingerprints.npz``: stored fingerprints of KNN parts and of the floor classifier.
+- ``candidates.csv``: `train --model auto`'s table of candidates and their cross-validated scores.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,16 +27,37 @@ import numpy as np
 import torch
 
 from pipeline.errors import InputError
-from pipeline.features import ApMatch, FeatureSpec, match_columns, scan_row, transform
+from pipeline.estimators import (
+    DNNPart,
+    KNNPart,
+    Part,
+    PlaceModel,
+    Store,
+    dnn_members,
+    part_from_json,
+    places_from_json,
+)
+from pipeline.features import ApMatch, FeatureSpec, match_columns, scan_row
 from pipeline.fingerprints import FingerprintTable
 from pipeline.knn import KNNRegressor
 from pipeline.model import PaperDNN
 
 FORMAT = "wifi-survey-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MODEL_JSON = "model.json"
 MODEL_PT = "model.pt"
 KNN_NPZ = "fingerprints.npz"
+CANDIDATES_CSV = "candidates.csv"
+CANDIDATES_META = "_candidates_csv"  # meta key of the candidates table (written to CANDIDATES_CSV)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Positions and, when the model knows them, floors and buildings of n rows."""
+
+    xy: np.ndarray  # (n, 2)
+    floor: np.ndarray | None = None  # (n,) int64
+    building: np.ndarray | None = None  # (n,) str
 
 
 @dataclass
@@ -39,37 +65,44 @@ class Localizer:
     """A trained position estimator (any kind) behind one interface.
 
     Attributes:
-        kind: "dnn" | "knn" | "wknn".
-        spec: the model's input features.
-        estimator: `PaperDNN` (kind dnn) or `KNNRegressor`.
-        target_mean: DNN output de-normalisation (metres), ignored by KNN.
-        target_std: DNN output scale (metres), ignored by KNN.
+        kind: what was asked for: "auto" | "dnn" | "knn" | "wknn".
+        spec: the AP order and fill value (norm: that of the main part, informational).
+        regressor: the position part tree.
+        places: floor/building classifier, or None (single-floor data).
         meta: training configuration, seed, dataset hash, history, metrics (free-form, JSON-able).
     """
 
     kind: str
     spec: FeatureSpec
-    estimator: PaperDNN | KNNRegressor
-    target_mean: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    target_std: np.ndarray = field(default_factory=lambda: np.ones(2))
+    regressor: Part
+    places: PlaceModel | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
-    def predict_features(self, x: np.ndarray) -> np.ndarray:
-        """(n, 2) positions from (n, n_inputs) transformed inputs."""
-        if isinstance(self.estimator, KNNRegressor):
-            return self.estimator.predict(x)
-        with torch.no_grad():
-            out = self.estimator(torch.as_tensor(np.asarray(x, np.float32))).numpy().astype(float)
-        return out * self.target_std + self.target_mean
+    @property
+    def networks(self) -> list[PaperDNN]:
+        return dnn_members(self.regressor)
 
     def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
         """(n, 2) positions from RSSI rows in the model's AP order (NaN = unheard)."""
-        return self.predict_features(transform(self.spec, rssi))
+        return self.regressor.predict_rssi(np.asarray(rssi, float))
+
+    def predict_full(self, rssi: np.ndarray) -> Prediction:
+        """Positions, floors and buildings from RSSI rows in the model's AP order."""
+        rssi = np.asarray(rssi, float)
+        xy = self.regressor.predict_rssi(rssi)
+        if self.places is None:
+            return Prediction(xy)
+        floor, building = self.places.predict_rssi(rssi)
+        return Prediction(xy, floor, building)
 
     def predict_table(self, table: FingerprintTable) -> tuple[np.ndarray, ApMatch]:
         """Positions for every row of a table whose APs are matched by name (see `match_columns`)."""
         rssi, info = match_columns(self.spec, table)
         return self.predict_rssi(rssi), info
+
+    def predict_table_full(self, table: FingerprintTable) -> tuple[Prediction, ApMatch]:
+        rssi, info = match_columns(self.spec, table)
+        return self.predict_full(rssi), info
 
     def predict_scan(self, observations: dict[str, float]) -> tuple[np.ndarray | None, int]:
         """One scan {bssid: dBm} → (x, y), or None when it holds no AP the model knows."""
@@ -78,56 +111,90 @@ class Localizer:
             return None, 0
         return self.predict_rssi(row)[0], matched
 
-    def architecture(self) -> dict[str, Any]:
-        if isinstance(self.estimator, PaperDNN):
-            return self.estimator.architecture()
-        return {"type": self.kind, "k": self.estimator.k, "weighted": self.estimator.weighted,
-                "inputs": self.spec.n_inputs, "distance": "euclidean"}
+    def predict_scan_full(self, observations: dict[str, float]) -> tuple[Prediction | None, int]:
+        """One scan → its Prediction (one row), or None when it holds no AP the model knows."""
+        row, matched = scan_row(self.spec, observations)
+        if matched == 0:
+            return None, 0
+        return self.predict_full(row), matched
 
-    def describe(self) -> dict[str, Any]:
-        """The model.json content."""
+    def describe(self, store: Store | None = None) -> dict[str, Any]:
+        """The model.json content (arrays and weights go into `store`)."""
+        store = store if store is not None else Store()
         data: dict[str, Any] = {
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "kind": self.kind,
             "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "features": self.spec.to_dict(),
-            "architecture": self.architecture(),
+            "regressor": self.regressor.to_json(store),
+            "places": None if self.places is None else self.places.to_json(store),
         }
-        if self.kind == "dnn":
-            data["output_normalisation"] = {"mean": [float(v) for v in self.target_mean],
-                                            "std": [float(v) for v in self.target_std]}
-        data.update(self.meta)
+        data.update({k: v for k, v in self.meta.items() if not k.startswith("_")})
         return data
 
 
-def save(localizer: Localizer, directory: str | Path) -> Path:
-    """Write the model directory (created if needed; existing model files are replaced)."""
+def json_safe(value: Any) -> Any:
+    """`value` with every non-finite float replaced by None (model.json stays valid JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return json_safe(value.item())
+    return value
+
+
+def save(localizer: Localizer, directory: str | Path, candidates: str | None = None) -> Path:
+    """Write the model directory (created if needed; the previous model files are replaced).
+
+    Args:
+        candidates: CSV text of the model-selection table (written as candidates.csv).
+    """
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise InputError(f"model output is a file, not a directory: {directory}")
-    directory.mkdir(parents=True, exist_ok=True)
-    if isinstance(localizer.estimator, PaperDNN):
-        torch.save(localizer.estimator.state_dict(), directory / MODEL_PT)
-        (directory / KNN_NPZ).unlink(missing_ok=True)
-    else:
-        np.savez(directory / KNN_NPZ, features=localizer.estimator.features,
-                 positions=localizer.estimator.positions)
-        (directory / MODEL_PT).unlink(missing_ok=True)
-    (directory / MODEL_JSON).write_text(json.dumps(localizer.describe(), indent=2) + "\n", encoding="utf-8")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the model directory {directory}: {exc.strerror}") from None
+    store = Store()
+    description = json_safe(localizer.describe(store))
+    if candidates is None:
+        candidates = localizer.meta.get(CANDIDATES_META)
+    for name, present in ((MODEL_PT, bool(store.tensors)), (KNN_NPZ, bool(store.arrays)),
+                          (CANDIDATES_CSV, candidates is not None)):
+        if not present:
+            (directory / name).unlink(missing_ok=True)
+    if store.tensors:
+        torch.save(store.tensors, directory / MODEL_PT)
+    if store.arrays:
+        np.savez(directory / KNN_NPZ, **store.arrays)
+    if candidates is not None:
+        (directory / CANDIDATES_CSV).write_text(candidates, encoding="utf-8")
+    (directory / MODEL_JSON).write_text(json.dumps(description, indent=2) + "\n", encoding="utf-8")
     return directory
 
 
 def update_metrics(directory: str | Path, key: str, metrics: dict[str, Any]) -> None:
-    """Add/replace `metrics[key]` in an existing model.json (e.g. after `evaluate`)."""
+    """Add `metrics[key]` to an existing model.json (e.g. after `evaluate --record`).
+
+    Raises:
+        InputError: `key` is there already (results are never overwritten silently).
+    """
     path = Path(directory) / MODEL_JSON
     data = json.loads(path.read_text(encoding="utf-8"))
-    data.setdefault("metrics", {})[key] = metrics
+    recorded = data.setdefault("metrics", {})
+    if key in recorded:
+        raise InputError(f"{path}: metrics {key!r} are recorded already (choose another --record-as name)")
+    recorded[key] = json_safe(metrics)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
 def load(directory: str | Path) -> Localizer:
-    """Read a model directory written by `save`.
+    """Read a model directory written by `save` (format version 1 or 2).
 
     Raises:
         InputError: missing directory/files or a model.json that is not ours.
@@ -140,40 +207,67 @@ def load(directory: str | Path) -> Localizer:
         raise InputError(f"{directory}: not a model directory (no {MODEL_JSON})")
     try:
         data = json.loads(meta_path.read_text(encoding="utf-8"))
-        kind = data["kind"]
+        kind = str(data["kind"])
         spec = FeatureSpec.from_dict(data["features"])
-        arch = data["architecture"]
+        version = int(data.get("version", 1))
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{meta_path}: not a wifi-survey model description ({exc!r})") from None
     if data.get("format") != FORMAT:
         raise InputError(f"{meta_path}: not a wifi-survey model (format {data.get('format')!r})")
+    store = _read_store(directory)
     meta = {k: v for k, v in data.items()
-            if k not in ("format", "version", "kind", "features", "architecture", "output_normalisation")}
-    if kind == "dnn":
-        weights = directory / MODEL_PT
-        if not weights.is_file():
-            raise InputError(f"{directory}: {MODEL_PT} is missing")
-        net = PaperDNN(spec.n_inputs, tuple(arch["layers"][:-1]))
+            if k not in ("format", "version", "kind", "features", "architecture", "output_normalisation",
+                         "regressor", "places")}
+    try:
+        if version == 1:
+            regressor = _v1_part(kind, spec, data, store, directory)
+            places = None
+        else:
+            places = None if not data.get("places") else places_from_json(data["places"], spec, store)
+            regressor = part_from_json(data["regressor"], spec, store, places)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else repr(exc)
+        raise InputError(f"{directory}: model files do not match {MODEL_JSON} ({text[:200]})") from None
+    return Localizer(kind, spec, regressor, places, meta)
+
+
+def _read_store(directory: Path) -> Store:
+    store = Store()
+    weights = directory / MODEL_PT
+    if weights.is_file():
         try:
-            net.load_state_dict(torch.load(weights, weights_only=True))
-        except (RuntimeError, EOFError, OSError) as exc:
-            raise InputError(f"{weights}: unreadable weights ({str(exc).splitlines()[0]})") from None
-        net.eval()
-        norm = data.get("output_normalisation", {})
-        return Localizer("dnn", spec, net, np.asarray(norm.get("mean", [0, 0]), float),
-                         np.asarray(norm.get("std", [1, 1]), float), meta)
-    if kind in ("knn", "wknn"):
-        npz = directory / KNN_NPZ
-        if not npz.is_file():
-            raise InputError(f"{directory}: {KNN_NPZ} is missing")
+            store.tensors = dict(torch.load(weights, weights_only=True))
+        except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise InputError(f"{weights}: unreadable weights ({str(exc).splitlines()[0][:200]})") from None
+    npz = directory / KNN_NPZ
+    if npz.is_file():
         try:
             with np.load(npz, allow_pickle=False) as f:
-                features, positions = f["features"], f["positions"]
+                store.arrays = {k: f[k] for k in f.files}
         except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-            raise InputError(f"{npz}: unreadable fingerprints ({str(exc).splitlines()[0]})") from None
+            raise InputError(f"{npz}: unreadable fingerprints ({str(exc).splitlines()[0][:200]})") from None
+    return store
+
+
+def _v1_part(kind: str, spec: FeatureSpec, data: dict[str, Any], store: Store, directory: Path) -> Part:
+    """A format-1 directory: one paper DNN (model.pt) or one KNN (fingerprints.npz)."""
+    arch = data["architecture"]
+    if kind == "dnn":
+        if not store.tensors:
+            raise InputError(f"{directory}: {MODEL_PT} is missing")
+        net = PaperDNN(spec.n_inputs, tuple(arch["layers"][:-1]))
+        net.load_state_dict(store.tensors)
+        net.eval()
+        norm = data.get("output_normalisation", {})
+        return DNNPart(spec, [net], np.asarray(norm.get("mean", [0, 0]), float),
+                       np.asarray(norm.get("std", [1, 1]), float))
+    if kind in ("knn", "wknn"):
+        if "features" not in store.arrays:
+            raise InputError(f"{directory}: {KNN_NPZ} is missing")
+        features, positions = store.arrays["features"], store.arrays["positions"]
         if features.ndim != 2 or features.shape[1] != spec.n_inputs or len(positions) != len(features):
-            raise InputError(f"{npz}: {features.shape} fingerprints do not match the {spec.n_inputs} APs "
-                             f"of {MODEL_JSON}")
+            raise InputError(f"{directory / KNN_NPZ}: {features.shape} fingerprints do not match the "
+                             f"{spec.n_inputs} APs of {MODEL_JSON}")
         knn = KNNRegressor(k=int(arch["k"]), weighted=bool(arch["weighted"])).fit(features, positions)
-        return Localizer(kind, spec, knn, meta=meta)
-    raise InputError(f"{meta_path}: unknown model kind {kind!r}")
+        return KNNPart(spec, knn)
+    raise InputError(f"{directory / MODEL_JSON}: unknown model kind {kind!r}")

@@ -145,3 +145,18 @@ def plot_loss(history: Sequence[Mapping[str, float]], path: str | Path,
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, path)
+
+
+def plot_predictions_by_floor(labels: np.ndarray, predictions: np.ndarray, floor: np.ndarray | None,
+                              path: str | Path) -> list[Path]:
+    """`plot_predictions`, one PNG per floor (NAME.floor<F>.png) when the rows are on several."""
+    path = Path(path)
+    if floor is None or len(np.unique(floor)) < 2:
+        return [plot_predictions(labels, predictions, path)]
+    out = []
+    for f in np.unique(floor):
+        rows = floor == f
+        out.append(plot_predictions(labels[rows], predictions[rows],
+                                    path.with_name(f"{path.stem}.floor{f}.png"),
+                                    title=f"Predicted vs reference positions, floor {f}"))
+    return out

@@ -1,10 +1,18 @@
-"""Train/test splits of reference points, and spatially stratified subsamples.
+"""Train/test splits of reference points, grouped cross-validation folds, stratified subsamples.
 
-- ``random``: rows drawn uniformly (the paper's evaluation). Neighbouring scans of a continuous
-  survey are near-duplicates, so a random split measures interpolation between almost-seen points.
-- ``block``: the floor is cut into square blocks (default 1 m × 1 m); whole blocks go to the test
-  set until it holds the requested fraction of rows, so every test point lies in an area the model
-  never saw (the honest number for a new visit to the room).
+Honest splits never put the same place (or the same pass of the robot) on both sides:
+
+- ``block`` (the default of `train`): the floor is cut into square blocks (default 1 m × 1 m,
+  separately per building and floor); whole blocks go to the test set until it holds the
+  requested fraction of rows, so every test point lies in an area the model never saw.
+- ``location``: rows with identical labels (position rounded to 1 cm, same floor and building)
+  are one group — the reference points of a public dataset, each scanned many times.
+- ``session``: one group per survey session (the rows sidecar's `session` column): train on some
+  surveys, test on another.
+- ``random``: rows drawn uniformly (the paper's evaluation). **Optimistic**: neighbouring scans of
+  a continuous survey, or repeated scans at one reference point, are near-duplicates, so a
+  random split measures interpolation between almost-seen points (15× too good on a public set
+  with 30 scans per point).
 
 All functions are pure and deterministic for a seed.
 """
@@ -17,8 +25,11 @@ import numpy as np
 
 from pipeline.errors import InputError
 
-SPLITS = ("random", "block")
+SPLITS = ("block", "location", "session", "random")
+OPTIMISTIC_SPLITS = ("random",)
+DEFAULT_SPLIT = "block"
 DEFAULT_BLOCK_M = 1.0
+LOCATION_ROUND_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -31,23 +42,63 @@ class Split:
     groups: np.ndarray | None = None
 
     def describe(self) -> dict[str, object]:
-        out: dict[str, object] = {"kind": self.kind, "train": len(self.train), "test": len(self.test)}
+        out: dict[str, object] = {"kind": self.kind, "train": len(self.train), "test": len(self.test),
+                                  "optimistic": self.kind in OPTIMISTIC_SPLITS}
         if self.groups is not None:
-            out["test_blocks"] = len(np.unique(self.groups[self.test]))
-            out["blocks"] = len(np.unique(self.groups))
+            out["test_groups"] = len(np.unique(self.groups[self.test]))
+            out["groups"] = len(np.unique(self.groups))
         return out
 
 
-def block_labels(xy: np.ndarray, block_m: float = DEFAULT_BLOCK_M) -> np.ndarray:
-    """An integer label per row: the block_m × block_m square it falls in (origin at the minimum)."""
-    if block_m <= 0:
-        raise InputError(f"block size must be positive, got {block_m}")
+def block_labels(xy: np.ndarray, block_m: float = DEFAULT_BLOCK_M,
+                 place_keys: np.ndarray | None = None) -> np.ndarray:
+    """An integer label per row: the block_m × block_m square it falls in (origin at the minimum),
+    separately per place (`place_keys`: one int per row for its building/floor)."""
+    if not block_m > 0 or not np.isfinite(block_m):
+        raise InputError(f"block size must be a positive number of metres, got {block_m}")
     xy = np.asarray(xy, dtype=float)
     if len(xy) == 0:
         return np.zeros(0, np.int64)
     cells = np.floor((xy - xy.min(axis=0)) / block_m).astype(np.int64)
+    return _labels(cells, place_keys)
+
+
+def location_labels(xy: np.ndarray, place_keys: np.ndarray | None = None) -> np.ndarray:
+    """An integer label per row: rows with the same position (to 1 cm) and place share one."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) == 0:
+        return np.zeros(0, np.int64)
+    return _labels(np.round(xy / LOCATION_ROUND_M).astype(np.int64), place_keys)
+
+
+def _labels(cells: np.ndarray, place_keys: np.ndarray | None) -> np.ndarray:
+    if place_keys is not None:
+        cells = np.column_stack([np.asarray(place_keys, np.int64), cells])
     _, labels = np.unique(cells, axis=0, return_inverse=True)
     return labels.reshape(-1).astype(np.int64)
+
+
+def group_labels(kind: str, xy: np.ndarray, *, block_m: float = DEFAULT_BLOCK_M,
+                 place_keys: np.ndarray | None = None, sessions: np.ndarray | None = None) -> np.ndarray:
+    """The groups that split kind `kind` keeps together (random: every row its own group).
+
+    Raises:
+        InputError: unknown kind, or a session split of data without sessions.
+    """
+    n = len(xy)
+    if kind == "block":
+        return block_labels(xy, block_m, place_keys)
+    if kind == "location":
+        return location_labels(xy, place_keys)
+    if kind == "session":
+        if sessions is None:
+            raise InputError("a session split needs a 'session' column in the rows sidecar "
+                             "(an export of several bags, or train on several CSVs)")
+        _, labels = np.unique(np.asarray(sessions).astype(str), return_inverse=True)
+        return labels.reshape(-1).astype(np.int64)
+    if kind == "random":
+        return np.arange(n, dtype=np.int64)
+    raise InputError(f"unknown split {kind!r} (choose from {', '.join(SPLITS)})")
 
 
 def random_split(n: int, test_fraction: float, seed: int) -> Split:
@@ -61,43 +112,74 @@ def random_split(n: int, test_fraction: float, seed: int) -> Split:
     return Split("random", np.sort(order[n_test:]), np.sort(order[:n_test]))
 
 
-def block_split(xy: np.ndarray, test_fraction: float, seed: int, block_m: float = DEFAULT_BLOCK_M) -> Split:
+def block_split(xy: np.ndarray, test_fraction: float, seed: int, block_m: float = DEFAULT_BLOCK_M,
+                place_keys: np.ndarray | None = None) -> Split:
     """Whole blocks to test, in a random order, until they hold >= test_fraction of the rows.
 
     Raises:
         InputError: fewer than two blocks (nothing can be held out).
     """
-    xy = np.asarray(xy, dtype=float)
-    n = len(xy)
+    labels = block_labels(xy, block_m, place_keys)
+    return group_split("block", labels, test_fraction, seed, f"{block_m} m block")
+
+
+def group_split(kind: str, labels: np.ndarray, test_fraction: float, seed: int, what: str = "group") -> Split:
+    """Whole groups to test, in a random order, until they hold >= test_fraction of the rows.
+
+    Raises:
+        InputError: fewer than two groups (nothing can be held out).
+    """
+    n = len(labels)
     _check(n, test_fraction)
-    labels = block_labels(xy, block_m)
-    blocks = np.unique(labels)
+    groups = np.unique(labels)
     if test_fraction == 0:
-        return Split("block", np.arange(n), np.zeros(0, np.int64), labels)
-    if len(blocks) < 2:
-        raise InputError(f"all {n} rows fall in one {block_m} m block: cannot hold out an area")
+        return Split(kind, np.arange(n), np.zeros(0, np.int64), labels)
+    if len(groups) < 2:
+        raise InputError(f"all {n} rows fall in one {what}: cannot hold out a {what} (try another --split)")
     rng = np.random.default_rng(seed)
     counts = np.bincount(labels)
     target = n * test_fraction
     chosen: list[int] = []
     held = 0
-    for b in rng.permutation(blocks):
-        if held >= target or len(chosen) == len(blocks) - 1:
+    for b in rng.permutation(groups):
+        if held >= target or len(chosen) == len(groups) - 1:
             break
         chosen.append(int(b))
         held += int(counts[b])
     test_mask = np.isin(labels, chosen)
-    return Split("block", np.flatnonzero(~test_mask), np.flatnonzero(test_mask), labels)
+    return Split(kind, np.flatnonzero(~test_mask), np.flatnonzero(test_mask), labels)
 
 
 def make_split(kind: str, xy: np.ndarray, test_fraction: float, seed: int,
-               block_m: float = DEFAULT_BLOCK_M) -> Split:
-    """`random_split` or `block_split` by name."""
+               block_m: float = DEFAULT_BLOCK_M, place_keys: np.ndarray | None = None,
+               sessions: np.ndarray | None = None) -> Split:
+    """A split by name: `random_split`, or whole groups (`group_labels`) to test."""
     if kind == "random":
         return random_split(len(xy), test_fraction, seed)
-    if kind == "block":
-        return block_split(xy, test_fraction, seed, block_m)
-    raise InputError(f"unknown split {kind!r} (choose from {', '.join(SPLITS)})")
+    labels = group_labels(kind, xy, block_m=block_m, place_keys=place_keys, sessions=sessions)
+    what = {"block": f"{block_m} m block", "location": "location", "session": "session"}[kind]
+    return group_split(kind, labels, test_fraction, seed, what)
+
+
+def grouped_folds(labels: np.ndarray, n_folds: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Cross-validation folds (train rows, validation rows) that keep every group on one side.
+
+    scikit-learn's `GroupKFold` (balanced fold sizes) over group ids shuffled with `seed`, so the
+    folds differ between seeds but are reproducible. Fewer groups than folds → one fold per group.
+
+    Raises:
+        InputError: fewer than two groups.
+    """
+    from sklearn.model_selection import GroupKFold
+
+    labels = np.asarray(labels, np.int64)
+    n_groups = len(np.unique(labels))
+    if n_groups < 2:
+        raise InputError("cross-validation needs at least two groups of rows (places or sessions)")
+    perm = np.random.default_rng(seed).permutation(int(labels.max()) + 1)
+    splitter = GroupKFold(n_splits=min(n_folds, n_groups))
+    folds = splitter.split(np.zeros(len(labels)), groups=perm[labels])
+    return [(np.sort(tr), np.sort(va)) for tr, va in folds]
 
 
 def stratified_subsample(xy: np.ndarray, fraction: float, seed: int,

@@ -5,8 +5,17 @@
 messages). Returning ``False`` from the callback, or setting the `cancel` event, stops training
 after the current batch and keeps the best weights so far.
 
-`train_localizer` turns a fingerprint table into a `Localizer` (features + estimator + metadata);
-`train_and_evaluate` adds the outer train/test split and the held-out metrics.
+`train_localizer` turns a fingerprint table into a `Localizer` (features + regressor + floor
+classifier + metadata): `model="dnn"` is exactly the paper's network, `knn`/`wknn` the baselines
+with the given settings, and `auto` (the default) picks among tuned candidates by grouped
+cross-validation on the given rows only (`pipeline.auto`). `pipeline.evaluate.holdout_experiment`
+adds the outer train/test split and the held-out metrics.
+
+Beyond the paper, for the auto model's candidates (all off for `model="dnn"`): `ensemble` trains
+that many networks with consecutive seeds and averages their outputs; `ap_dropout` hides each
+heard AP of a training sample with that probability at every epoch (the augmentation that makes
+a network robust to APs missing from a later scan); `fixed_epochs` trains on every row for
+exactly that many epochs (the refit at the epoch count chosen by cross-validation).
 
 Defaults follow the paper's Table "Neural Network Description": 256-128-32-2, ReLU ×3, linear
 output, Adam (lr 1e-3, the Keras default), mini-batch 32, up to 100 epochs, early stopping with
@@ -21,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -32,22 +42,27 @@ import torch
 from torch import nn
 
 from pipeline.errors import InputError
-from pipeline.features import PAPER_FILL_DBM, fit_spec, match_columns, transform
+from pipeline.estimators import DNNPart, KNNPart, Part, PerPlacePart, PlaceModel
+from pipeline.features import PAPER_FILL_DBM, FeatureSpec, fit_spec, match_columns, transform, with_norm
 from pipeline.fingerprints import FingerprintTable
-from pipeline.knn import KNNRegressor
+from pipeline.knn import METRICS, KNNRegressor
 from pipeline.model import PAPER_HIDDEN, PaperDNN
 from pipeline.modeldir import Localizer
-from pipeline.splits import DEFAULT_BLOCK_M, Split, make_split
+from pipeline.places import Places, places_of
+from pipeline.splits import DEFAULT_BLOCK_M, Split, group_split, location_labels, make_split
 
-MODELS = ("dnn", "knn", "wknn")
+MODELS = ("auto", "dnn", "knn", "wknn")
 LOSSES = ("mse", "mae")
+# The floor/building vote of models that are not tuned (dnn, knn, wknn): a WKNN vote of 5.
+DEFAULT_PLACE_VOTE = {"norm": "scale", "metric": "euclidean", "k": 5, "weighted": True}
+Progress = Callable[[str, float], None]  # (what is being done, fraction of the whole done)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that decides a trained model (stored in model.json)."""
 
-    model: str = "dnn"  # "dnn" | "knn" | "wknn"
+    model: str = "auto"  # "auto" | "dnn" | "knn" | "wknn"
     hidden: tuple[int, ...] = PAPER_HIDDEN
     loss: str = "mae"  # see the module docstring
     epochs: int = 100
@@ -60,7 +75,14 @@ class TrainConfig:
     fill_value: float = PAPER_FILL_DBM
     norm: str = "scale"
     k: int = 3  # KNN/WKNN neighbours
+    metric: str = "euclidean"  # KNN/WKNN distance (pipeline.knn.METRICS)
     threads: int = 1  # torch CPU threads while training (fixed → reproducible)
+    ensemble: int = 1  # DNN: networks trained with seeds seed, seed+1, … and averaged
+    ap_dropout: float = 0.0  # DNN: probability of hiding a heard AP of a training sample
+    fixed_epochs: int = 0  # DNN: > 0 → train on every row for exactly this many epochs
+    folds: int = 5  # auto: grouped cross-validation folds
+    cv_split: str = "block"  # auto: what the folds keep together (block | location | session)
+    block_m: float = DEFAULT_BLOCK_M  # auto: block edge of the folds and of the DNN's validation
 
     def validate(self) -> None:
         """Raises InputError on a setting that cannot work."""
@@ -75,6 +97,16 @@ class TrainConfig:
             (self.lr > 0, f"learning rate must be positive, got {self.lr}"),
             (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
             (self.k >= 1, f"k must be >= 1, got {self.k}"),
+            (self.metric in METRICS, f"unknown distance {self.metric!r} (choose from {', '.join(METRICS)})"),
+            (self.ensemble >= 1, f"ensemble must be >= 1, got {self.ensemble}"),
+            (0 <= self.ap_dropout < 1, f"AP dropout must be in [0, 1), got {self.ap_dropout}"),
+            (self.fixed_epochs >= 0, f"fixed epochs must be >= 0, got {self.fixed_epochs}"),
+            (self.folds >= 2, f"folds must be >= 2, got {self.folds}"),
+            (self.cv_split in ("block", "location", "session"),
+             f"cross-validation groups must be block, location or session, got {self.cv_split!r}"),
+            (math.isfinite(self.block_m) and self.block_m > 0,
+             f"block size must be positive, got {self.block_m}"),
+            (math.isfinite(self.lr), f"learning rate must be finite, got {self.lr}"),
             (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
             (all(h >= 1 for h in self.hidden) and len(self.hidden) > 0,
              f"hidden layer sizes must be positive, got {self.hidden}"),
@@ -147,12 +179,14 @@ def fit_dnn(
     config: TrainConfig,
     on_epoch_end: EpochCallback | None = None,
     cancel: threading.Event | None = None,
+    unheard_value: float = 0.0,
 ) -> FitResult:
     """Train `PaperDNN` on (already normalised) inputs and targets.
 
-    Early stopping watches the validation loss (the training loss when no validation rows are
-    given); after `patience` epochs without an improvement larger than `min_delta` training stops
-    and the best epoch's weights are restored.
+    Early stopping watches the validation loss; after `patience` epochs without an improvement
+    larger than `min_delta` training stops and the best epoch's weights are restored. Without
+    validation rows, or with `config.fixed_epochs`, it trains for exactly `fixed_epochs` (else
+    `epochs`) epochs and keeps the last weights.
 
     Args:
         x_train: (n, m) float32 inputs.
@@ -162,6 +196,7 @@ def fit_dnn(
         config: loss, layers, optimiser and stopping settings, seed.
         on_epoch_end: called after every epoch; return False to stop.
         cancel: set it (from any thread) to stop after the current batch.
+        unheard_value: the input value of an unheard AP (what `ap_dropout` writes).
 
     Returns:
         The fitted network (eval mode) with its history.
@@ -174,14 +209,16 @@ def fit_dnn(
         gen = torch.Generator().manual_seed(config.seed)
         xt = torch.as_tensor(np.asarray(x_train, np.float32))
         yt = torch.as_tensor(np.asarray(y_train, np.float32))
-        has_val = x_val is not None and y_val is not None and len(x_val) > 0
+        has_val = x_val is not None and y_val is not None and len(x_val) > 0 and not config.fixed_epochs
         xv = torch.as_tensor(np.asarray(x_val, np.float32)) if has_val else xt
         yv = torch.as_tensor(np.asarray(y_val, np.float32)) if has_val else yt
+        n_epochs = config.fixed_epochs or config.epochs
         loss_fn: nn.Module = nn.MSELoss() if config.loss == "mse" else nn.L1Loss()
+        x_unheard = torch.as_tensor(np.float32(unheard_value))
         opt = torch.optim.Adam(model.parameters(), lr=config.lr)
         result = FitResult(model)
         best_val, best_state, bad = float("inf"), None, 0
-        for epoch in range(1, config.epochs + 1):
+        for epoch in range(1, n_epochs + 1):
             model.train()
             order = torch.randperm(len(xt), generator=gen)
             total, seen = 0.0, 0
@@ -190,8 +227,12 @@ def fit_dnn(
                     result.stop_reason = "cancelled"
                     break
                 idx = order[s:s + config.batch_size]
+                xb = xt[idx]
+                if config.ap_dropout > 0:  # hide heard APs: a later scan may miss any of them
+                    keep = torch.rand(xb.shape, generator=gen) >= config.ap_dropout
+                    xb = torch.where(keep, xb, x_unheard)
                 opt.zero_grad(set_to_none=True)
-                loss = loss_fn(model(xt[idx]), yt[idx])
+                loss = loss_fn(model(xb), yt[idx])
                 loss.backward()
                 opt.step()
                 total += loss.item() * len(idx)
@@ -206,29 +247,146 @@ def fit_dnn(
                 best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             else:
                 bad += 1
-            info = EpochInfo(epoch, config.epochs, total / max(seen, 1), val_loss, best_val,
+            info = EpochInfo(epoch, n_epochs, total / max(seen, 1), val_loss, best_val,
                              result.best_epoch, bad, time.perf_counter() - start)
             result.history.append(info)
             if on_epoch_end is not None and on_epoch_end(info) is False:
                 result.stop_reason = "cancelled"
                 break
-            if bad >= config.patience:
+            if has_val and bad >= config.patience:
                 result.stop_reason = "early_stop"
                 break
-        if best_state is not None:
+        if not has_val:
+            result.best_epoch = len(result.history)
+            result.stop_reason = "fixed_epochs" if result.stop_reason == "max_epochs" else result.stop_reason
+        elif best_state is not None:
             model.load_state_dict(best_state)
         model.eval()
     result.seconds = time.perf_counter() - start
     return result
 
 
-def _validation_rows(xy: np.ndarray, config: TrainConfig, kind: str, block_m: float) -> Split | None:
+def validation_rows(xy: np.ndarray, config: TrainConfig, kind: str, block_m: float,
+                    place_keys: np.ndarray | None = None) -> Split | None:
+    """The early-stopping rows of a DNN's training set: `config.val_fraction`, of the same kind as
+    the outer split (whole blocks/locations for an honest split), seeded with seed + 1."""
     if config.val_fraction == 0 or len(xy) < 10:
         return None
     try:
-        return make_split(kind, xy, config.val_fraction, config.seed + 1, block_m)
+        if kind == "location":
+            return group_split("location", location_labels(xy, place_keys), config.val_fraction,
+                               config.seed + 1)
+        if kind == "block":
+            return make_split("block", xy, config.val_fraction, config.seed + 1, block_m, place_keys)
     except InputError:  # e.g. one block only: fall back to a random validation split
-        return make_split("random", xy, config.val_fraction, config.seed + 1)
+        pass
+    return make_split("random", xy, config.val_fraction, config.seed + 1)
+
+
+@dataclass
+class DNNFit:
+    """A trained DNN part and how its members' training went."""
+
+    part: DNNPart
+    fits: list[FitResult]
+
+    def summary(self) -> dict[str, Any]:
+        first = self.fits[0]
+        return {
+            "members": len(self.fits),
+            "best_epoch": first.best_epoch,
+            "best_epochs": [f.best_epoch for f in self.fits],
+            "epochs_run": len(first.history),
+            "stop_reason": first.stop_reason,
+            "train_seconds": round(sum(f.seconds for f in self.fits), 3),
+            "history": [{"epoch": h.epoch, "train_loss": h.train_loss, "val_loss": h.val_loss}
+                        for h in first.history],
+        }
+
+
+def fit_dnn_part(
+    base: FeatureSpec,
+    rssi: np.ndarray,
+    xy: np.ndarray,
+    config: TrainConfig,
+    *,
+    val_kind: str = "random",
+    block_m: float = DEFAULT_BLOCK_M,
+    place_keys: np.ndarray | None = None,
+    on_epoch_end: EpochCallback | None = None,
+    cancel: threading.Event | None = None,
+) -> DNNFit:
+    """`config.ensemble` networks (seeds seed, seed+1, …) on RSSI rows in `base`'s AP order.
+
+    Each member holds out its own validation rows for early stopping (`validation_rows`), unless
+    `config.fixed_epochs` trains it on every row. Targets are standardised per axis with the
+    training mean and standard deviation (stored, undone on prediction).
+    """
+    spec = with_norm(base, config.norm, rssi)
+    x = transform(spec, rssi)
+    unheard = float(transform(spec, np.full((1, spec.n_inputs), np.nan))[0, 0]) if spec.n_inputs else 0.0
+    if config.norm == "zscore":  # per-AP unheard value differs: dropout writes the mean's z (0)
+        unheard = 0.0
+    y = np.asarray(xy, dtype=float)
+    fits: list[FitResult] = []
+    mean = std = None
+    for member in range(config.ensemble):
+        cfg = dataclasses.replace(config, seed=config.seed + member)
+        split = None if cfg.fixed_epochs else validation_rows(y, cfg, val_kind, block_m, place_keys)
+        tr = split.train if split is not None else np.arange(len(y))
+        if mean is None:
+            mean = y[tr].mean(axis=0)
+            std = y[tr].std(axis=0)
+            std[std < 1e-6] = 1.0
+        yn = (y - mean) / std
+        if split is not None:
+            fit = fit_dnn(x[tr], yn[tr], x[split.test], yn[split.test], cfg, on_epoch_end, cancel, unheard)
+        else:
+            fit = fit_dnn(x, yn, None, None, cfg, on_epoch_end, cancel, unheard)
+        fits.append(fit)
+        if fit.stop_reason == "cancelled":
+            break
+    assert mean is not None and std is not None
+    return DNNFit(DNNPart(spec, [f.model for f in fits], mean, std), fits)
+
+
+def fit_knn_part(base: FeatureSpec, rssi: np.ndarray, xy: np.ndarray, *, norm: str, metric: str, k: int,
+                 weighted: bool) -> KNNPart:
+    """A (W)KNN part on RSSI rows in `base`'s AP order."""
+    spec = with_norm(base, norm, rssi)
+    knn = KNNRegressor(k=k, weighted=weighted, metric=metric)
+    knn.fit(transform(spec, rssi), np.asarray(xy, float))
+    return KNNPart(spec, knn)
+
+
+def fit_place_model(base: FeatureSpec, rssi: np.ndarray, places: Places, *, norm: str, metric: str, k: int,
+                    weighted: bool) -> PlaceModel | None:
+    """The floor/building vote, or None when the rows are all on one floor of one building."""
+    floor = places.floor if places.n_floors > 1 else None
+    building = places.building if places.n_buildings > 1 else None
+    if floor is None and building is None:
+        return None
+    spec = with_norm(base, norm, rssi)
+    knn = KNNRegressor(k=k, weighted=weighted, metric=metric)
+    knn.fit(transform(spec, rssi), np.zeros((len(rssi), 2)))
+    return PlaceModel(spec, knn, floor, building)
+
+
+def per_building(fit_one: Callable[[np.ndarray], Part], places: Places, place_model: PlaceModel | None,
+                 n: int) -> Part:
+    """`fit_one(rows)` on all rows, or on each building's rows when there are several buildings
+    (one (x, y) regression over several buildings averages between them)."""
+    if place_model is None or place_model.building is None:
+        return fit_one(np.arange(n))
+    assert places.building is not None
+    parts = {str(b): fit_one(np.flatnonzero(places.building == b)) for b in np.unique(places.building)}
+    return PerPlacePart(place_model, parts)
+
+
+def training_meta(table: FingerprintTable, config: TrainConfig, places: Places) -> dict[str, Any]:
+    """What every model.json says about its training."""
+    return {"training": config.to_dict(), "seed": config.seed, "dataset_hash": table.content_hash(),
+            "training_rows": len(table), "places_seen": places.summary()}
 
 
 def train_localizer(
@@ -239,12 +397,15 @@ def train_localizer(
     block_m: float = DEFAULT_BLOCK_M,
     on_epoch_end: EpochCallback | None = None,
     cancel: threading.Event | None = None,
+    progress: Progress | None = None,
 ) -> Localizer:
     """Fit features and the chosen model on every row of `table`.
 
-    The DNN holds out `config.val_fraction` of the rows (split kind `val_kind`) for early stopping;
-    KNN/WKNN store all rows. Inputs follow `config.norm`; DNN targets are standardised per axis
-    with the training mean and standard deviation (stored in model.json, undone on prediction).
+    `dnn`: the paper's network (holds out `config.val_fraction` of the rows, split kind
+    `val_kind`, for early stopping); `knn`/`wknn`: stored fingerprints with `config.norm`,
+    `config.metric`, `config.k`; `auto`: chosen by grouped cross-validation (`pipeline.auto`).
+    Rows on several floors/buildings (the rows sidecar's columns) also train a floor/building
+    classifier; several buildings get one regressor each.
 
     Raises:
         InputError: bad settings or a table with fewer than 2 rows.
@@ -252,36 +413,33 @@ def train_localizer(
     config.validate()
     if len(table) < 2:
         raise InputError(f"need at least 2 reference points to train, got {len(table)}")
-    spec = fit_spec(table, fill_value=config.fill_value, norm=config.norm)
-    rssi, _ = match_columns(spec, table)
-    x = transform(spec, rssi)
+    if config.model == "auto":
+        from pipeline.auto import train_auto
+
+        return train_auto(table, config, on_epoch_end=on_epoch_end, cancel=cancel, progress=progress)
+    places = places_of(table)
+    base = fit_spec(table, fill_value=config.fill_value, norm="none")
+    rssi, _ = match_columns(base, table)
     y = np.asarray(table.xy, dtype=float)
-    meta: dict[str, Any] = {
-        "training": config.to_dict(),
-        "seed": config.seed,
-        "dataset_hash": table.content_hash(),
-        "training_rows": len(table),
-    }
+    place_model = fit_place_model(base, rssi, places, **DEFAULT_PLACE_VOTE)
+    keys = places.keys(len(table)) if places.known else None
+    meta = training_meta(table, config, places)
     if config.model in ("knn", "wknn"):
-        knn = KNNRegressor(k=config.k, weighted=config.model == "wknn").fit(x, y)
-        return Localizer(config.model, spec, knn, meta=meta)
-    split = _validation_rows(y, config, val_kind, block_m)
-    tr = split.train if split is not None else np.arange(len(y))
-    mean = y[tr].mean(axis=0)
-    std = y[tr].std(axis=0)
-    std[std < 1e-6] = 1.0
-    yn = (y - mean) / std
-    if split is not None:
-        fit = fit_dnn(x[tr], yn[tr], x[split.test], yn[split.test], config, on_epoch_end, cancel)
-    else:
-        fit = fit_dnn(x, yn, None, None, config, on_epoch_end, cancel)
-    meta.update({
-        "validation": {"kind": split.kind if split else "none", "rows": len(split.test) if split else 0},
-        "best_epoch": fit.best_epoch,
-        "epochs_run": len(fit.history),
-        "stop_reason": fit.stop_reason,
-        "train_seconds": round(fit.seconds, 3),
-        "history": [{"epoch": h.epoch, "train_loss": h.train_loss, "val_loss": h.val_loss}
-                    for h in fit.history],
-    })
-    return Localizer("dnn", spec, fit.model, target_mean=mean, target_std=std, meta=meta)
+        regressor = per_building(lambda rows: fit_knn_part(
+            base, rssi[rows], y[rows], norm=config.norm, metric=config.metric, k=config.k,
+            weighted=config.model == "wknn"), places, place_model, len(table))
+        return Localizer(config.model, with_norm(base, config.norm, rssi), regressor, place_model, meta)
+    fits: list[DNNFit] = []
+
+    def fit_one(rows: np.ndarray) -> Part:
+        fits.append(fit_dnn_part(base, rssi[rows], y[rows], config, val_kind=val_kind, block_m=block_m,
+                                 place_keys=None if keys is None else keys[rows],
+                                 on_epoch_end=on_epoch_end, cancel=cancel))
+        return fits[-1].part
+
+    regressor = per_building(fit_one, places, place_model, len(table))
+    first = fits[0]
+    split = None if config.fixed_epochs else validation_rows(y, config, val_kind, block_m, keys)
+    meta["validation"] = {"kind": split.kind if split else "none", "rows": len(split.test) if split else 0}
+    meta.update(first.summary())
+    return Localizer("dnn", first.part.spec, regressor, place_model, meta)

@@ -254,12 +254,14 @@ def run_export(bag: Path, config: Config, *, out_dir: Path | None = None, method
 
 
 def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience: int | None = None,
-              model: str = "dnn", split: str = "random", progress: Progress | None = None) -> TaskResult:
-    """CSV → model directory with held-out metrics, exactly as `wifi-survey train` does it."""
-    from pipeline.evaluate import holdout_experiment, read_truth
-    from pipeline.fingerprints import read_csv
+              model: str = "auto", progress: Progress | None = None) -> TaskResult:
+    """CSV → model directory with held-out metrics, exactly as `wifi-survey train` does it
+    (`pipeline.trainrun.run_training`: blocked split, auto model, refit on all rows)."""
+    from pipeline.dataset import read_dataset
+    from pipeline.evaluate import truth_from_extras
     from pipeline.modeldir import save
-    from pipeline.train import EpochInfo, TrainConfig
+    from pipeline.train import TrainConfig
+    from pipeline.trainrun import run_training
 
     report = progress or (lambda f, t: None)
     changes: dict[str, Any] = {"model": model, "seed": config.sim.seed}
@@ -270,26 +272,21 @@ def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience:
     tc = TrainConfig(**changes)
     tc.validate()
     report(0.0, f"reading {Path(csv).name}")
-    table = read_csv(csv)
-    truth = read_truth(csv, len(table))
+    table = read_dataset(csv)
     cancel = threading.Event()
 
-    def on_epoch(info: EpochInfo) -> None:
+    def on_stage(text: str, fraction: float) -> None:
         try:
-            report(info.epoch / info.epochs,
-                   f"epoch {info.epoch}/{info.epochs} loss {info.train_loss:.4f} val {info.val_loss:.4f}")
+            report(fraction, text)
         except Cancelled:
             cancel.set()
             raise
 
-    exp = holdout_experiment(table, tc, split, truth=truth, on_epoch_end=on_epoch, cancel=cancel)
+    result = run_training(table, tc, truth=truth_from_extras(table), progress=on_stage, cancel=cancel)
     if cancel.is_set():
         raise Cancelled("train")
     out = model_path_for(csv)
-    save(exp.localizer, out)
-    info: dict[str, Any] = {"model_dir": str(out), **exp.to_dict()}
-    for key in ("epochs_run", "best_epoch", "stop_reason", "train_seconds"):
-        if key in exp.localizer.meta:
-            info[key] = exp.localizer.meta[key]
+    save(result.localizer, out)
+    info: dict[str, Any] = {"model_dir": str(out), **result.report}
     report(1.0, "done")
     return TaskResult(info, {"csv": Path(csv), "model": out})

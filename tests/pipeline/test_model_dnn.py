@@ -18,7 +18,7 @@ from pipeline.modeldir import load, save
 from pipeline.train import TrainConfig, fit_dnn, train_localizer
 from tests.pipeline.test_model_synth import synthetic_table
 
-FAST = TrainConfig(epochs=8, patience=3)
+FAST = TrainConfig(model="dnn", epochs=8, patience=3)
 
 
 def test_architecture_is_exactly_the_papers() -> None:
@@ -34,15 +34,15 @@ def test_architecture_is_exactly_the_papers() -> None:
 
 def test_same_seed_same_weights_different_seed_different() -> None:
     table = synthetic_table(80, 8, seed=2)
-    quick = TrainConfig(epochs=4, patience=3)
+    quick = TrainConfig(model="dnn", epochs=4, patience=3)
     a = train_localizer(table, quick)
     b = train_localizer(table, quick)
-    c = train_localizer(table, TrainConfig(epochs=4, patience=3, seed=1))
-    sa, sb = a.estimator.state_dict(), b.estimator.state_dict()
+    c = train_localizer(table, TrainConfig(model="dnn", epochs=4, patience=3, seed=1))
+    sa, sb = a.networks[0].state_dict(), b.networks[0].state_dict()
     for (ka, va), (kb, vb) in zip(sa.items(), sb.items(), strict=True):
         assert ka == kb and torch.equal(va, vb)
     assert a.meta["history"] == b.meta["history"]
-    wa, wc = a.estimator.state_dict()["net.0.weight"], c.estimator.state_dict()["net.0.weight"]
+    wa, wc = a.networks[0].state_dict()["net.0.weight"], c.networks[0].state_dict()["net.0.weight"]
     assert not torch.equal(wa, wc)
 
 
@@ -51,7 +51,7 @@ def test_early_stopping_stops_and_restores_best() -> None:
     # Pure noise targets: validation loss cannot keep improving, so training must stop early.
     x = rng.normal(size=(200, 6)).astype(np.float32)
     y = rng.normal(size=(200, 2))
-    cfg = TrainConfig(epochs=100, patience=3, lr=1e-2, loss="mse")
+    cfg = TrainConfig(model="dnn", epochs=100, patience=3, lr=1e-2, loss="mse")
     res = fit_dnn(x[:160], y[:160], x[160:], y[160:], cfg)
     assert res.stop_reason == "early_stop"
     assert len(res.history) < 100
@@ -67,19 +67,19 @@ def test_callback_and_event_cancel() -> None:
     x = np.zeros((64, 3), np.float32)
     y = np.zeros((64, 2))
     seen = []
-    cfg = TrainConfig(epochs=50, patience=50)
+    cfg = TrainConfig(model="dnn", epochs=50, patience=50)
     res = fit_dnn(x, y, None, None, cfg, on_epoch_end=lambda i: seen.append(i) or len(seen) < 3)
     assert res.stop_reason == "cancelled" and len(res.history) == 3 and [i.epoch for i in seen] == [1, 2, 3]
     ev = threading.Event()
     ev.set()
-    res = fit_dnn(x, y, None, None, TrainConfig(epochs=50, patience=50), cancel=ev)
+    res = fit_dnn(x, y, None, None, TrainConfig(model="dnn", epochs=50, patience=50), cancel=ev)
     assert res.stop_reason == "cancelled" and res.history == []
 
 
 def test_loss_options_differ() -> None:
     table = synthetic_table(120, 8, seed=2)
-    mae = train_localizer(table, TrainConfig(epochs=5, patience=5))
-    mse = train_localizer(table, TrainConfig(epochs=5, patience=5, loss="mse"))
+    mae = train_localizer(table, TrainConfig(model="dnn", epochs=5, patience=5))
+    mse = train_localizer(table, TrainConfig(model="dnn", epochs=5, patience=5, loss="mse"))
     assert mae.meta["training"]["loss"] == "mae" and mse.meta["training"]["loss"] == "mse"
     assert mae.meta["epochs_run"] == 5
     assert mae.meta["history"][-1]["train_loss"] != mse.meta["history"][-1]["train_loss"]
@@ -90,7 +90,7 @@ def test_model_dir_roundtrip_weights_only(tmp_path) -> None:
     exp = holdout_experiment(table, FAST, "random")
     save(exp.localizer, tmp_path / "m")
     state = torch.load(tmp_path / "m" / "model.pt", weights_only=True)
-    assert set(state) == {f"net.{i}.{p}" for i in (0, 2, 4, 6) for p in ("weight", "bias")}
+    assert set(state) == {f"dnn1.m0.net.{i}.{p}" for i in (0, 2, 4, 6) for p in ("weight", "bias")}
     meta = json.loads((tmp_path / "m" / "model.json").read_text())
     assert meta["features"]["bssids"] == table.bssids and meta["features"]["fill_value"] == -100.0
     assert meta["dataset_hash"] == table.subset(exp.split.train).content_hash()
@@ -104,7 +104,7 @@ def test_model_dir_roundtrip_weights_only(tmp_path) -> None:
 
 def test_learns_better_than_the_centroid() -> None:
     table = synthetic_table(300, 12, seed=5)
-    exp = holdout_experiment(table, TrainConfig(epochs=60), "random")
+    exp = holdout_experiment(table, TrainConfig(model="dnn", epochs=60), "random")
     test_xy = table.xy[exp.split.test]
     centroid = np.hypot(*(test_xy - table.xy[exp.split.train].mean(axis=0)).T).mean()
     assert exp.evaluation.metrics.mean < 0.5 * centroid

@@ -40,5 +40,5 @@ def test_tuned_wknn_beats_plain_knn(name: str) -> None:
 def test_default_dnn_not_worse_than_knn(name: str) -> None:
     train, test = load(name)
     knn = mean_error(train, test, TrainConfig(model="knn"))
-    dnn = mean_error(train, test, TrainConfig())
+    dnn = mean_error(train, test, TrainConfig(model="dnn"))
     assert dnn <= knn

@@ -32,7 +32,7 @@ def test_block_split_holds_out_whole_blocks() -> None:
     # every test point is at least one block-edge-fraction away from... at least not inside a train block
     train_cells = {tuple(c) for c in np.floor(xy[s.train]).astype(int)}
     assert all(tuple(c) not in train_cells for c in np.floor(xy[s.test]).astype(int))
-    assert s.describe()["blocks"] == 40
+    assert s.describe()["groups"] == 40 and not s.describe()["optimistic"]
 
 
 def test_block_split_needs_two_blocks_and_bad_names() -> None:

@@ -32,7 +32,9 @@ def test_train_json_then_evaluate(tmp_path, csv, capsys, model) -> None:
     assert rc == 0
     result = json.loads(capsys.readouterr().out)
     assert result["model"] == model and result["split"]["kind"] == "block"
-    assert result["vs_labels"]["n"] == result["split"]["test"] > 0
+    assert not result["split"]["optimistic"]
+    assert result["holdout"]["vs_labels"]["n"] == result["split"]["test"] > 0
+    assert result["refit"]["rows"] == 160
     assert (out / "model.json").is_file()
     assert (out / ("model.pt" if model == "dnn" else "fingerprints.npz")).is_file()
     rc = main(["evaluate", str(out), str(csv), "--json", "--plots", str(tmp_path / "plots")])
@@ -88,7 +90,9 @@ def test_evaluate_record_and_human_output(tmp_path, csv, capsys) -> None:
     out = capsys.readouterr().out
     assert "10 of 10 model APs found" in out and "RMSE" in out and "P95" in out
     meta = json.loads((tmp_path / "m" / "model.json").read_text())
-    arch = {"type": "wknn", "k": 4, "weighted": True, "inputs": 10, "distance": "euclidean"}
-    assert meta["architecture"] == arch
+    reg = meta["regressor"]
+    assert (reg["type"], reg["k"], reg["weighted"], reg["metric"]) == ("knn", 4, True, "euclidean")
+    assert reg["rows"] == 160
+    assert meta["kind"] == "wknn" and meta["version"] == 2
     assert meta["metrics"]["survey.csv"]["vs_labels"]["n"] == 160
     assert "holdout" in meta["metrics"] and meta["source_csv"].endswith("survey.csv")

@@ -22,6 +22,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.modeldir import Localizer, load
+from pipeline.text import sanitize_for_terminal
 
 NS_PER_S = 1_000_000_000
 
@@ -36,6 +37,8 @@ class Estimate:
     aps_known: int
     x: float | None
     y: float | None
+    floor: int | None = None  # when the model knows several floors
+    building: str | None = None  # when the model knows several buildings
     true_x: float | None = None
     true_y: float | None = None
     error_m: float | None = None
@@ -44,9 +47,14 @@ class Estimate:
 def estimate(localizer: Localizer, index: int, t_s: float, observations: dict[str, float],
              truth: tuple[float, float] | None = None) -> Estimate:
     """Locate one scan ({bssid: dBm}); None position when it holds no AP the model knows."""
-    pos, known = localizer.predict_scan(observations)
+    pred, known = localizer.predict_scan_full(observations)
+    pos = None if pred is None else pred.xy[0]
     est = Estimate(index, round(t_s, 3), len(observations), known,
                    None if pos is None else float(pos[0]), None if pos is None else float(pos[1]))
+    if pred is not None and pred.floor is not None:
+        est.floor = int(pred.floor[0])
+    if pred is not None and pred.building is not None:
+        est.building = str(pred.building[0])
     if truth is not None and not any(np.isnan(truth)):
         est.true_x, est.true_y = float(truth[0]), float(truth[1])
         if pos is not None:
@@ -59,6 +67,10 @@ def format_estimate(e: Estimate) -> str:
     if e.x is None:
         return f"{head}  → no AP known to the model: no estimate"
     line = f"{head}  → x {e.x:7.2f}  y {e.y:7.2f} m"
+    if e.building is not None:
+        line += f"  building {sanitize_for_terminal(e.building, 40)}"
+    if e.floor is not None:
+        line += f"  floor {e.floor}"
     if e.true_x is not None:
         line += f"   true {e.true_x:7.2f} {e.true_y:7.2f}"
         if e.error_m is not None:

@@ -1,25 +1,31 @@
 """`wifi-survey train CSV -o MODEL`: fingerprint CSV → model directory, with a progress bar.
 
-The CSV is split (random, as the paper, or spatially blocked); the model is trained on the
-training rows and scored on the held-out rows; the scores go into model.json and to stdout.
+Whole spatial blocks of the CSV (default; or locations, sessions, or — optimistic — random rows)
+are held out; the model is trained on the rest and scored on them; the scores go into model.json
+and to stdout; then the same configuration is refit on every row and saved.
+
+`--model auto` (the default) picks among tuned KNN/WKNN, the paper's DNN, a DNN ensemble with AP
+dropout and their blend by grouped cross-validation on the training rows only; the table of
+candidates is printed and stored as MODEL/candidates.csv. `--model dnn` trains exactly the
+paper's network. Floors and buildings in the rows sidecar (`<stem>.rows.csv`) are learned too.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.evaluate import holdout_experiment, read_truth
 from pipeline.features import NORMS, PAPER_FILL_DBM
-from pipeline.fingerprints import read_csv
-from pipeline.model import PAPER_HIDDEN
-from pipeline.modeldir import save
-from pipeline.splits import DEFAULT_BLOCK_M, SPLITS
-from pipeline.train import LOSSES, MODELS, EpochInfo, TrainConfig
+from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OPTIMISTIC_SPLITS, SPLITS
+from pipeline.train import LOSSES, MODELS, TrainConfig
+from tui.commands.common import check_new_output, print_json, rich_progress
+
+PAPER_HIDDEN_TEXT = "256,128,32"
+METRIC_CHOICES = ("euclidean", "manhattan", "braycurtis")
+CANDIDATE_LINES = 8
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -34,26 +40,78 @@ def _hidden(text: str) -> tuple[int, ...]:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = TrainConfig()
-    p = subparsers.add_parser("train", help="train a localisation model (paper DNN, KNN, WKNN) from a CSV",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("csv", help="fingerprint CSV (Timestamp,X_Pos,Y_Pos,<BSSIDs>)")
-    p.add_argument("-o", "--output", required=True, help="model directory to write")
-    p.add_argument("--model", choices=MODELS, default="dnn", help="model kind (default: dnn, the paper's)")
-    p.add_argument("--split", choices=SPLITS, default="random",
-                   help="held-out rows: random (the paper) or whole spatial blocks (default: random)")
-    p.add_argument("--test-fraction", type=float, default=0.2,
-                   help="share of rows held out for evaluation; 0 trains on everything (default: 0.2)")
+    p = subparsers.add_parser(
+        "train",
+        help="train a localisation model (auto, paper DNN, KNN, WKNN) from a CSV",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "csv",
+        help="fingerprint CSV (Timestamp,X_Pos,Y_Pos,<BSSIDs>; `wifi-survey import` "
+        "turns a public dataset into one)",
+    )
+    p.add_argument(
+        "-o", "--output", required=True, help="model directory to write (must not exist, see --force)"
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing model directory")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default=d.model,
+        help="auto (default: chosen by grouped cross-validation), dnn (the paper's), knn, wknn",
+    )
+    p.add_argument(
+        "--split",
+        choices=SPLITS,
+        default=DEFAULT_SPLIT,
+        help="held-out rows: whole spatial blocks (default), locations, sessions, or random rows "
+        "(the paper's; optimistic: near-duplicate scans on both sides)",
+    )
+    p.add_argument(
+        "--test-fraction",
+        type=float,
+        default=0.2,
+        help="share of rows held out for evaluation; 0 trains on everything (default: 0.2)",
+    )
     p.add_argument("--block-size", type=float, default=DEFAULT_BLOCK_M, help="block edge in m (default: 1.0)")
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="train and score with this many seeds, report mean ± std (default: 1)",
+    )
+    p.add_argument(
+        "--no-refit",
+        action="store_true",
+        help="save the model trained without the held-out rows instead of refitting on all rows",
+    )
+    p.add_argument("--folds", type=int, default=d.folds, help=f"auto: cross-validation folds ({d.folds})")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"maximum epochs (default: {d.epochs})")
     p.add_argument("--patience", type=int, default=d.patience, help=f"early stopping patience ({d.patience})")
     p.add_argument("--batch-size", type=int, default=d.batch_size, help=f"mini-batch size ({d.batch_size})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate ({d.lr})")
-    p.add_argument("--val-fraction", type=float, default=d.val_fraction,
-                   help=f"share of the training rows used for early stopping (default: {d.val_fraction})")
+    p.add_argument(
+        "--val-fraction",
+        type=float,
+        default=d.val_fraction,
+        help=f"share of the training rows used for early stopping (default: {d.val_fraction})",
+    )
     p.add_argument("--loss", choices=LOSSES, default=d.loss, help=f"training loss (default: {d.loss})")
-    p.add_argument("--hidden", type=_hidden, default=PAPER_HIDDEN,
-                   help="hidden layer sizes (default: 256,128,32)")
-    p.add_argument("--norm", choices=NORMS, default=d.norm, help=f"input normalisation ({d.norm})")
+    p.add_argument(
+        "--hidden", type=_hidden, default=d.hidden, help=f"hidden layer sizes ({PAPER_HIDDEN_TEXT})"
+    )
+    p.add_argument("--ensemble", type=int, default=d.ensemble, help="dnn: networks averaged (default: 1)")
+    p.add_argument(
+        "--ap-dropout",
+        type=float,
+        default=d.ap_dropout,
+        help="dnn: probability of hiding a heard AP in a training sample (default: 0)",
+    )
+    p.add_argument("--norm", choices=NORMS, default=d.norm, help=f"dnn/knn input normalisation ({d.norm})")
+    p.add_argument(
+        "--metric", choices=METRIC_CHOICES, default=d.metric, help=f"knn/wknn distance ({d.metric})"
+    )
     p.add_argument("--fill", type=float, default=PAPER_FILL_DBM, help="dBm for unheard APs (default: -100)")
     p.add_argument("-k", "--k", type=int, default=d.k, help=f"neighbours for knn/wknn ({d.k})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
@@ -63,15 +121,41 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The TrainConfig the options ask for (validated)."""
-    cfg = TrainConfig(model=args.model, hidden=tuple(args.hidden), loss=args.loss, epochs=args.epochs,
-                      patience=args.patience, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                      fill_value=args.fill, norm=args.norm, k=args.k, val_fraction=args.val_fraction)
+    cfg = TrainConfig(
+        model=args.model,
+        hidden=tuple(args.hidden),
+        loss=args.loss,
+        epochs=args.epochs,
+        patience=args.patience,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        fill_value=args.fill,
+        norm=args.norm,
+        k=args.k,
+        val_fraction=args.val_fraction,
+        metric=args.metric,
+        ensemble=args.ensemble,
+        ap_dropout=args.ap_dropout,
+        folds=args.folds,
+        block_m=args.block_size,
+    )
     cfg.validate()
     return cfg
 
 
+def split_line(split: dict[str, Any]) -> str:
+    """How the held-out rows were chosen, with the optimistic label where it applies."""
+    kind = split["kind"]
+    groups = (
+        f", {split['test_groups']} of {split['groups']} {kind} groups held out" if "groups" in split else ""
+    )
+    warn = " — OPTIMISTIC: near-duplicate scans on both sides" if kind in OPTIMISTIC_SPLITS else ""
+    return f"{split['train']} training / {split['test']} held-out rows, {kind} split{groups}{warn}"
+
+
 def metrics_lines(result: dict[str, Any]) -> list[str]:
-    """Human-readable metric lines for a result dict with vs_labels / vs_truth entries."""
+    """Human-readable metric lines for a result dict with vs_labels / vs_truth / places entries."""
     lines = []
     for key, label in (("vs_labels", "vs CSV positions"), ("vs_truth", "vs true pose")):
         m = result.get(key)
@@ -80,55 +164,102 @@ def metrics_lines(result: dict[str, Any]) -> list[str]:
                 f"  {label:17s} n={m['n']}  RMSE {m['rmse']:.3f} m  MAE {m['mae']:.3f} m  "
                 f"mean {m['mean']:.3f}  median {m['median']:.3f}  P75 {m['p75']:.3f}  P95 {m['p95']:.3f} m"
             )
+    p = result.get("places")
+    if p:
+        hits = [
+            f"{what} hit rate {p[key] * 100:.1f} %"
+            for what, key in (("floor", "floor_hit_rate"), ("building", "building_hit_rate"))
+            if p.get(key) is not None
+        ]
+        lines.append(
+            f"  {'floors':17s} {', '.join(hits)}; competition error (2D + 4 m/floor + 50 m/building) "
+            f"mean {p['competition_mean']:.3f}  median {p['competition_median']:.3f}  "
+            f"P95 {p['competition_p95']:.3f} m"
+        )
     return lines
 
 
+def candidate_lines(report: dict[str, Any], limit: int = CANDIDATE_LINES) -> list[str]:
+    """The best candidates of an auto selection, one line each."""
+    cands = report.get("candidates")
+    if not cands:
+        return []
+    cv = report["cv"]
+    out = [
+        f"  candidates (grouped {cv['folds']}-fold cross-validation by {cv['groups']} on {cv['rows']} "
+        f"training rows; score = mean of the clean and the AP-turnover mean 2D error):"
+    ]
+    for c in cands[:limit]:
+        mark = "→" if c["chosen"] else " "
+        out.append(
+            f"   {mark} {c['score_m']:7.3f} m  (clean {c['cv_mean_m']:.3f}, turnover "
+            f"{c['cv_turnover_mean_m']:.3f})  {c['candidate']}"
+        )
+    if len(cands) > limit:
+        out.append(f"     … {len(cands) - limit} more in candidates.csv")
+    return out
+
+
+def print_report(report: dict[str, Any], out: Any = sys.stdout) -> None:
+    print(f"{report['model']} model → {report['model_dir']} ({split_line(report['split'])})", file=out)
+    if "chosen" in report:
+        print(f"  chosen: {report['chosen']}", file=out)
+    for line in candidate_lines(report):
+        print(line, file=out)
+    if "epochs_run" in report:
+        print(
+            f"  epochs {report['epochs_run']} (best {report['best_epoch']}, {report['stop_reason']}), "
+            f"{report['train_seconds']:.1f} s",
+            file=out,
+        )
+    if "holdout" in report:
+        print("  held-out rows (never seen by training or selection):", file=out)
+        for line in metrics_lines(report["holdout"]):
+            print(line, file=out)
+    seeds = report.get("seeds")
+    if seeds and "mean" in seeds:
+        m = seeds["mean"]
+        print(
+            f"  over {seeds['n']} seeds: mean error {m['mean']:.3f} ± {m['std']:.3f} m "
+            f"(spread {m['relative_spread'] * 100:.1f} %)",
+            file=out,
+        )
+    if "refit" in report:
+        print(f"  saved model: the same configuration refit on all {report['refit']['rows']} rows", file=out)
+
+
 def run(args: argparse.Namespace) -> int:
+    from pipeline.dataset import read_dataset
+    from pipeline.evaluate import truth_from_extras
+    from pipeline.modeldir import save
+    from pipeline.trainrun import run_training
+
     config = config_from_args(args)
     if not 0 <= args.test_fraction < 1:
         raise InputError(f"--test-fraction must be in [0, 1), got {args.test_fraction}")
-    table = read_csv(args.csv)
-    truth = read_truth(args.csv, len(table))
-    show_progress = not args.json and config.model == "dnn"
-    callback = None
-    progress = None
-    if show_progress:
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        progress = Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
-                            console=Console(stderr=True), transient=False)
-        task = progress.add_task("train", total=config.epochs, status="")
-
-        def callback(info: EpochInfo) -> None:
-            progress.update(task, completed=info.epoch, status=(
-                f"loss {info.train_loss:.4f} val {info.val_loss:.4f} best@{info.best_epoch}"))
-
-        progress.start()
-    try:
-        exp = holdout_experiment(table, config, args.split, test_fraction=args.test_fraction,
-                                 block_m=args.block_size, truth=truth, on_epoch_end=callback)
-    finally:
-        if progress is not None:
-            progress.stop()
-    exp.localizer.meta["source_csv"] = str(Path(args.csv).resolve())
-    save(exp.localizer, args.output)
-    result = {"model_dir": str(args.output), **exp.to_dict()}
-    meta = exp.localizer.meta
-    for key in ("epochs_run", "best_epoch", "stop_reason", "train_seconds"):
-        if key in meta:
-            result[key] = meta[key]
+    if not 1 <= args.seeds <= 100:
+        raise InputError(f"--seeds must be between 1 and 100, got {args.seeds}")
+    check_new_output(args.output, args.force, inputs=[args.csv], kind="model directory")
+    table = read_dataset(args.csv)
+    truth = truth_from_extras(table)
+    with rich_progress(enabled=not args.json) as progress:
+        result = run_training(
+            table,
+            config,
+            split_kind=args.split,
+            test_fraction=args.test_fraction,
+            block_m=args.block_size,
+            truth=truth,
+            seeds=args.seeds,
+            refit=not args.no_refit,
+            progress=progress,
+        )
+    loc = result.localizer
+    loc.meta["source_csv"] = str(Path(args.csv).resolve())
+    save(loc, args.output)
+    report = {"model_dir": str(args.output), **result.report}
     if args.json:
-        json.dump(result, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print_json(report)
         return 0
-    split = result["split"]
-    print(f"{config.model} model → {args.output} ({len(exp.localizer.spec.bssids)} APs, "
-          f"{split['train']} training / {split['test']} held-out rows, {split['kind']} split)")
-    if "epochs_run" in result:
-        print(f"  epochs {result['epochs_run']} (best {result['best_epoch']}, {result['stop_reason']}), "
-              f"{result['train_seconds']:.1f} s")
-    for line in metrics_lines(result):
-        print(line)
+    print_report(report)
     return 0

@@ -33,7 +33,9 @@ _METRIC_KEYS = (("rmse", "RMSE"), ("mae", "MAE"), ("mean", "mean"), ("median", "
 
 
 def metrics_table(info: dict[str, Any]) -> Table | None:
-    """Held-out errors (m): one row per metric, a column vs the CSV positions (and vs the true pose)."""
+    """Held-out errors (m): one row per metric, a column vs the CSV positions (and vs the true pose),
+    the split they come from in the title, floor hit rate and competition error below."""
+    info = info.get("holdout", info)
     cols = [(label, info[key]) for key, label in (("vs_labels", "vs CSV"), ("vs_truth", "vs truth"))
             if info.get(key)]
     if not cols:
@@ -45,6 +47,29 @@ def metrics_table(info: dict[str, Any]) -> Table | None:
     table.add_row("n", *(str(m.get("n", "")) for _, m in cols))
     for key, label in _METRIC_KEYS:
         table.add_row(label, *(f"{m[key]:.3f}" if key in m else "–" for _, m in cols))
+    places = info.get("places") or {}
+    for key, label in (("floor_hit_rate", "floor hit %"), ("building_hit_rate", "building hit %")):
+        if places.get(key) is not None:
+            table.add_row(label, f"{places[key] * 100:.1f}", *([""] * (len(cols) - 1)))
+    if places:
+        table.add_row("competition", f"{places['competition_mean']:.3f}", *([""] * (len(cols) - 1)))
+    return table
+
+
+def candidates_table(info: dict[str, Any], limit: int = 6) -> Table | None:
+    """The auto model's best candidates by cross-validated score (the chosen one marked)."""
+    cands = info.get("candidates")
+    if not cands:
+        return None
+    cv = info.get("cv", {})
+    table = Table(title=f"candidates ({cv.get('folds', '?')}-fold CV by {cv.get('groups', '?')})",
+                  title_justify="left", expand=False, title_style="bold")
+    for col, justify in (("", "left"), ("score m", "right"), ("clean", "right"), ("turnover", "right"),
+                         ("candidate", "left")):
+        table.add_column(col, justify=justify)  # type: ignore[arg-type]
+    for c in cands[:limit]:
+        table.add_row("→" if c["chosen"] else "", f"{c['score_m']:.3f}", f"{c['cv_mean_m']:.3f}",
+                      f"{c['cv_turnover_mean_m']:.3f}", Text(c["candidate"], overflow="fold"))
     return table
 
 
@@ -53,11 +78,17 @@ LABELS = {
     "scans_total": "scans in the bag", "duration_s": "duration (s)", "area_covered_m2": "area covered (m²)",
     "rp_per_m2": "RP per m²", "rp_per_s": "RP per s", "alignment_method": "alignment",
     "pose_source": "pose source", "path_length_m": "path length (m)", "scans_dropped": "scans dropped",
-    "ground_truth": "label error vs truth (m)", "model": "model", "split": "split",
+    "ground_truth": "label error vs truth (m)", "model": "model", "split": "split", "chosen": "chosen model",
     "epochs_run": "epochs run",
     "best_epoch": "best epoch", "stop_reason": "stopped by", "train_seconds": "training time (s)",
     "model_dir": None, "name": None,
 }
+
+
+def _fmt_split(split: dict[str, Any]) -> str:
+    from tui.commands.train import split_line
+
+    return split_line(split)
 
 
 def _fmt(value: Any) -> str:
@@ -79,7 +110,13 @@ def facts_table(info: dict[str, Any], paths: dict[str, Path], task: str = "expor
         label = labels.get(key, key)
         if label is None or label in seen or key in ("vs_labels", "vs_truth") or value is None:
             continue
-        if isinstance(value, list) or (isinstance(value, dict) and not value):
+        if key == "split" and isinstance(value, dict):
+            seen.add(label)
+            style = "bold red" if value.get("optimistic") else ""
+            table.add_row(label, Text(_fmt_split(value), style=style))
+            continue
+        if key in ("holdout", "cv", "candidates", "place_vote", "seeds", "refit") or isinstance(value, list) \
+                or (isinstance(value, dict) and not value):
             continue
         seen.add(label)
         table.add_row(label, _fmt(value))
@@ -132,6 +169,9 @@ class ResultsScreen(Screen[None]):
         metrics = metrics_table(info)
         if metrics is not None:
             parts.append(metrics)
+        candidates = candidates_table(info)
+        if candidates is not None:
+            parts.append(candidates)
         parts.append(facts_table(info, paths, self.results.get("task", "export")))
         return Group(*parts)
 

@@ -1,0 +1,534 @@
+"""`train --model auto`: candidates scored by grouped cross-validation on the training rows only.
+
+The candidates (see docs/models.md for what each is and why it is there):
+
+* **WKNN/KNN, tuned**: every representation (raw dBm, positive, powed, exponential) × distance
+  (Euclidean, Manhattan, Sørensen) × k (1…30) × weighting — one neighbour search per
+  representation, distance and fold, every k and weighting read from it.
+* **DNN (paper)**: the paper's network and settings, one seed.
+* **DNN ensemble**: `DNN_ENSEMBLE` networks of the paper's architecture with AP-dropout
+  augmentation and a longer patience, outputs averaged.
+* **Blend**: w × the best DNN + (1 − w) × the best KNN, w on a 0.1 grid.
+
+Every candidate is scored on the same folds (`pipeline.splits.grouped_folds`: whole blocks,
+locations or sessions of the training rows to each side, never a random row split), by the mean
+2D error of its out-of-fold predictions; the best is refit on all rows (the DNN for the median
+of its best epochs in the folds). Floor and building are chosen apart: the WKNN vote with the
+highest out-of-fold hit rate. Several buildings: every fold and the refit train one regressor per
+building (routed by the true building in the folds, by the predicted one after).
+
+For large surveys the folds run on a subsample of whole groups (`MAX_CV_ROWS`), so that train +
+evaluate of 20,000 rows stays within minutes on a 2-core robot; the refit uses every row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import InputError
+from pipeline.estimators import BlendPart, Part
+from pipeline.features import FeatureSpec, fit_spec, match_columns, transform, with_norm
+from pipeline.fingerprints import FingerprintTable
+from pipeline.knn import METRICS, KNNRegressor, vote, weighted_mean
+from pipeline.modeldir import CANDIDATES_META, Localizer
+from pipeline.places import Places, places_of
+from pipeline.splits import group_labels, grouped_folds
+from pipeline.train import (
+    EpochCallback,
+    Progress,
+    TrainConfig,
+    fit_dnn_part,
+    fit_knn_part,
+    fit_place_model,
+    per_building,
+    training_meta,
+)
+
+SELECTION_META = "_selection"  # meta key of the Selection object (not written to model.json)
+KNN_NORMS = ("none", "scale", "powed", "exponential")
+NORM_NAMES = {"none": "raw dBm", "scale": "positive", "powed": "powed", "exponential": "exponential"}
+K_MAX = 30
+PLACE_KS = (1, 3, 5, 7, 11, 15)
+DNN_ENSEMBLE = 5  # members of the final ensemble (the folds train ENSEMBLE_CV of them)
+ENSEMBLE_CV = 3
+DNN_VARIANTS: dict[str, dict[str, Any]] = {
+    "dnn (paper)": {},
+    "dnn ensemble, AP dropout 0.2": {"ap_dropout": 0.2, "patience": 20, "ensemble": ENSEMBLE_CV},
+}
+BLEND_WEIGHTS = tuple(round(w, 1) for w in np.arange(0.1, 1.0, 0.1))
+MAX_CV_ROWS = 6000
+# AP turnover between a survey and later scans (APs replaced, moved, switched off; scans that miss
+# an AP): the validation scans are scored as recorded and with TURNOVER_APS of the APs removed and
+# TURNOVER_MISSES of the remaining detections dropped. A model that leans on a few APs looks good
+# on its own survey and fails on the next one; the selection minimises the mean of both scores.
+TURNOVER_APS = 0.2
+TURNOVER_MISSES = 0.1
+
+
+def turnover(rssi: np.ndarray, seed: int) -> np.ndarray:
+    """`rssi` with a random TURNOVER_APS of the AP columns and TURNOVER_MISSES of the other
+    detections set to unheard (NaN), reproducibly for a seed."""
+    rng = np.random.default_rng(seed)
+    out = np.array(rssi, dtype=float, copy=True)
+    gone = rng.random(out.shape[1]) < TURNOVER_APS
+    out[:, gone] = np.nan
+    out[rng.random(out.shape) < TURNOVER_MISSES] = np.nan
+    return out
+
+
+@dataclass
+class Candidate:
+    """One candidate and its out-of-fold predictions."""
+
+    name: str
+    family: str  # knn | wknn | dnn | blend
+    params: dict[str, Any]
+    oof: np.ndarray  # (n, 2) out-of-fold predictions
+    oof_turnover: np.ndarray  # (n, 2) the same, on validation scans with AP turnover (`turnover`)
+    seconds: float = 0.0
+    best_epochs: list[int] = field(default_factory=list)
+
+    def errors(self, xy: np.ndarray) -> np.ndarray:
+        return np.hypot(*(self.oof - xy).T)
+
+    def score(self, xy: np.ndarray) -> float:
+        """What the selection minimises: the mean of the clean and the turnover mean 2D errors."""
+        return 0.5 * (float(self.errors(xy).mean()) + float(np.hypot(*(self.oof_turnover - xy).T).mean()))
+
+    def row(self, xy: np.ndarray) -> dict[str, Any]:
+        e = self.errors(xy)
+        return {
+            "candidate": self.name,
+            "family": self.family,
+            "score_m": round(self.score(xy), 4),
+            "cv_mean_m": round(float(e.mean()), 4),
+            "cv_median_m": round(float(np.median(e)), 4),
+            "cv_p95_m": round(float(np.percentile(e, 95)), 4),
+            "cv_turnover_mean_m": round(float(np.hypot(*(self.oof_turnover - xy).T).mean()), 4),
+            "seconds": round(self.seconds, 2),
+            "params": ";".join(f"{k}={v}" for k, v in self.params.items()),
+        }
+
+
+@dataclass
+class Selection:
+    """The scored candidates and the choices made from them."""
+
+    candidates: list[Candidate]
+    best: Candidate
+    xy: np.ndarray  # the cross-validated rows' positions
+    folds: int
+    groups: str
+    rows: int
+    place: dict[str, Any] | None = None
+
+    def table(self) -> list[dict[str, Any]]:
+        rows = sorted((c.row(self.xy) for c in self.candidates), key=lambda r: r["score_m"])
+        for r in rows:
+            r["chosen"] = r["candidate"] == self.best.name
+        return rows
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        pd.DataFrame(self.table()).to_csv(buf, index=False)
+        return buf.getvalue()
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "chosen": self.best.name,
+            "family": self.best.family,
+            "params": self.best.params,
+            "cv": {"folds": self.folds, "groups": self.groups, "rows": self.rows},
+            "candidates": self.table(),
+            "places": self.place,
+        }
+
+
+class _Work:
+    """Progress over a known number of work units; raises nothing, reports (text, fraction)."""
+
+    def __init__(self, total: float, progress: Progress | None) -> None:
+        self.total, self.done, self.progress = max(total, 1.0), 0.0, progress
+
+    def step(self, text: str, units: float = 1.0) -> None:
+        self.done += units
+        if self.progress is not None:
+            self.progress(text, min(self.done / self.total, 1.0))
+
+
+def _cv_groups(
+    xy: np.ndarray, config: TrainConfig, places: Places, sessions: np.ndarray | None, keys: np.ndarray
+) -> tuple[np.ndarray, str]:
+    """The fold groups: config.cv_split, falling back to locations when it yields one group."""
+    for kind in (config.cv_split, "location"):
+        try:
+            labels = group_labels(kind, xy, block_m=config.block_m, place_keys=keys, sessions=sessions)
+        except InputError:
+            continue
+        if len(np.unique(labels)) >= 2:
+            return labels, kind
+    raise InputError(
+        f"cannot cross-validate: all {len(xy)} rows are at one place "
+        "(train --model knn or dnn needs no cross-validation)"
+    )
+
+
+def _subsample(labels: np.ndarray, max_rows: int, seed: int) -> np.ndarray:
+    """Sorted row indices of whole groups, drawn at random until about max_rows rows."""
+    if len(labels) <= max_rows:
+        return np.arange(len(labels))
+    counts = np.bincount(labels)
+    chosen, total = [], 0
+    for g in np.random.default_rng(seed).permutation(np.flatnonzero(counts)):
+        chosen.append(g)
+        total += counts[g]
+        if total >= max_rows:
+            break
+    return np.flatnonzero(np.isin(labels, chosen))
+
+
+def _routes(
+    tr: np.ndarray, va: np.ndarray, building: np.ndarray | None
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(train, validation) rows per building (the whole fold when there is one building)."""
+    if building is None:
+        yield tr, va
+        return
+    for b in np.unique(building[va]):
+        tb, vb = tr[building[tr] == b], va[building[va] == b]
+        if len(tb):
+            yield tb, vb
+
+
+def _knn_candidates(
+    rssi: np.ndarray,
+    shifted: np.ndarray,
+    xy: np.ndarray,
+    base: FeatureSpec,
+    folds: list,
+    places: Places,
+    work: _Work,
+) -> tuple[list[Candidate], dict[str, Any] | None]:
+    """Every representation × distance × k × weighting, and the best floor/building vote."""
+    n = len(xy)
+    building = places.building if places.n_buildings > 1 else None
+    multi = places.n_floors > 1 or places.n_buildings > 1
+    k_grid = list(range(1, min(K_MAX, max(1, min(len(tr) for tr, _ in folds))) + 1))
+    best: list[Candidate] = []
+    place_scores: list[tuple[float, dict[str, Any]]] = []
+    for norm in KNN_NORMS:
+        spec = with_norm(base, norm, rssi)
+        feats, feats_shifted = transform(spec, rssi), transform(spec, shifted)
+        for metric in METRICS:
+            t0 = time.perf_counter()
+            oof = np.zeros((2, len(k_grid), 2, n, 2))  # (clean|turnover, k, weighted, row, xy)
+            hits = np.zeros((len(PLACE_KS), 2))
+            for tr, va in folds:
+                for tb, vb in _routes(tr, va, building):
+                    knn = KNNRegressor(k=len(k_grid), metric=metric).fit(feats[tb], xy[tb])
+                    for v, queries in enumerate((feats, feats_shifted)):
+                        idx, dist = knn.neighbours(queries[vb], len(k_grid))
+                        for ki, k in enumerate(k_grid):
+                            kk = min(k, idx.shape[1])
+                            for wi in (0, 1):
+                                oof[v, ki, wi, vb] = weighted_mean(
+                                    xy[tb][idx[:, :kk]], dist[:, :kk], bool(wi)
+                                )
+                if multi:  # the place vote uses every building's rows (it must find the building)
+                    knn = KNNRegressor(k=max(PLACE_KS), metric=metric).fit(feats[tr], xy[tr])
+                    idx, dist = knn.neighbours(feats[va], max(PLACE_KS))
+                    for ki, k in enumerate(PLACE_KS):
+                        for wi in (0, 1):
+                            hits[ki, wi] += _place_hits(places, tr, va, idx[:, :k], dist[:, :k], bool(wi))
+            err = np.hypot(oof[..., 0] - xy[:, 0], oof[..., 1] - xy[:, 1]).mean(axis=-1).mean(axis=0)
+            seconds = time.perf_counter() - t0
+            ki, wi = np.unravel_index(int(np.argmin(err)), err.shape)
+            k, weighted = k_grid[ki], bool(wi)
+            name = f"{'wknn' if weighted else 'knn'} {NORM_NAMES[norm]}/{metric} k={k}"
+            best.append(
+                Candidate(
+                    name,
+                    "wknn" if weighted else "knn",
+                    {"norm": norm, "metric": metric, "k": k, "weighted": weighted},
+                    oof[0, ki, wi],
+                    oof[1, ki, wi],
+                    seconds,
+                )
+            )
+            if norm == "scale" and metric == "euclidean":  # the old default, for reference
+                k3 = min(2, len(k_grid) - 1)
+                best.append(
+                    Candidate(
+                        "knn positive/euclidean k=3 (untuned)",
+                        "knn",
+                        {"norm": norm, "metric": metric, "k": 3, "weighted": False},
+                        oof[0, k3, 0],
+                        oof[1, k3, 0],
+                        seconds,
+                    )
+                )
+            if multi:
+                for ki2, kp in enumerate(PLACE_KS):
+                    for wi2 in (0, 1):
+                        place_scores.append(
+                            (
+                                hits[ki2, wi2] / n,
+                                {"norm": norm, "metric": metric, "k": kp, "weighted": bool(wi2)},
+                            )
+                        )
+            work.step(f"cross-validating KNN {NORM_NAMES[norm]}/{metric}")
+    place = None
+    if place_scores:
+        score, params = max(place_scores, key=lambda t: t[0])  # first of the ties: the order above
+        place = {**params, "cv_hit_rate": round(float(score), 5)}
+    return best, place
+
+
+def _place_hits(
+    places: Places, tr: np.ndarray, va: np.ndarray, idx: np.ndarray, dist: np.ndarray, weighted: bool
+) -> float:
+    """Rows whose floor and building the vote gets right (a half for each of the two)."""
+    parts, total = 0, 0.0
+    for labels in (places.floor, places.building):
+        if labels is None:
+            continue
+        parts += 1
+        total += float((vote(labels[tr][idx], dist, weighted) == labels[va]).sum())
+    return total / max(parts, 1)
+
+
+def _dnn_candidate(
+    name: str,
+    changes: dict[str, Any],
+    rssi: np.ndarray,
+    shifted: np.ndarray,
+    xy: np.ndarray,
+    base: FeatureSpec,
+    folds: list,
+    places: Places,
+    keys: np.ndarray,
+    config: TrainConfig,
+    cv_kind: str,
+    work: _Work,
+    cancel: threading.Event | None,
+) -> Candidate:
+    building = places.building if places.n_buildings > 1 else None
+    cfg = dataclasses.replace(config, model="dnn", **changes)
+    t0 = time.perf_counter()
+    oof, oof_turnover = np.zeros_like(xy), np.zeros_like(xy)
+    best_epochs: list[int] = []
+    for i, (tr, va) in enumerate(folds):
+        for tb, vb in _routes(tr, va, building):
+            fit = fit_dnn_part(
+                base,
+                rssi[tb],
+                xy[tb],
+                cfg,
+                val_kind=cv_kind,
+                block_m=config.block_m,
+                place_keys=keys[tb],
+                cancel=cancel,
+            )
+            oof[vb] = fit.part.predict_rssi(rssi[vb])
+            oof_turnover[vb] = fit.part.predict_rssi(shifted[vb])
+            best_epochs += [max(f.best_epoch, 1) for f in fit.fits]
+        work.step(f"cross-validating {name}: fold {i + 1}/{len(folds)}", _dnn_units(cfg))
+    return Candidate(
+        name,
+        "dnn",
+        {"norm": cfg.norm, "ap_dropout": cfg.ap_dropout, "patience": cfg.patience, "ensemble": cfg.ensemble},
+        oof,
+        oof_turnover,
+        time.perf_counter() - t0,
+        best_epochs,
+    )
+
+
+def _dnn_units(cfg: TrainConfig) -> float:
+    return 4.0 * cfg.ensemble
+
+
+def _blends(knn: Candidate, dnn: Candidate) -> list[Candidate]:
+    return [
+        Candidate(
+            f"blend {w:.1f} × {dnn.name} + {1 - w:.1f} × {knn.name}",
+            "blend",
+            {"dnn_weight": w, "dnn": dnn.name, "knn": knn.name},
+            w * dnn.oof + (1 - w) * knn.oof,
+            w * dnn.oof_turnover + (1 - w) * knn.oof_turnover,
+        )
+        for w in BLEND_WEIGHTS
+    ]
+
+
+def select(
+    table: FingerprintTable,
+    config: TrainConfig,
+    *,
+    progress: Progress | None = None,
+    cancel: threading.Event | None = None,
+    variants: dict[str, dict[str, Any]] | None = None,
+) -> tuple[Selection, FeatureSpec]:
+    """Score every candidate by grouped cross-validation on `table` (and nothing else)."""
+    places = places_of(table)
+    base = fit_spec(table, fill_value=config.fill_value, norm="none")
+    rssi_all, _ = match_columns(base, table)
+    keys_all = places.keys(len(table))
+    sessions = table.extras["session"].to_numpy() if "session" in table.extras.columns else None
+    labels_all, kind = _cv_groups(np.asarray(table.xy, float), config, places, sessions, keys_all)
+    rows = _subsample(labels_all, MAX_CV_ROWS, config.seed)
+    rssi, xy, keys, labels = (
+        rssi_all[rows],
+        np.asarray(table.xy, float)[rows],
+        keys_all[rows],
+        labels_all[rows],
+    )
+    places_cv = places.subset(rows)
+    _, labels = np.unique(labels, return_inverse=True)
+    folds = grouped_folds(labels.reshape(-1), config.folds, config.seed)
+    variants = DNN_VARIANTS if variants is None else variants
+    dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
+    work = _Work(len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds), progress)
+    shifted = turnover(rssi, config.seed)
+    candidates, place = _knn_candidates(rssi, shifted, xy, base, folds, places_cv, work)
+    knn_best = min(candidates, key=lambda c: c.score(xy))
+    dnns = []
+    for name, changes in variants.items():
+        if cancel is not None and cancel.is_set():
+            break
+        dnns.append(
+            _dnn_candidate(
+                name, changes, rssi, shifted, xy, base, folds, places_cv, keys, config, kind, work, cancel
+            )
+        )
+    candidates += dnns
+    if dnns:
+        dnn_best = min(dnns, key=lambda c: c.score(xy))
+        candidates += _blends(knn_best, dnn_best)
+    best = min(candidates, key=lambda c: c.score(xy))
+    return Selection(candidates, best, xy, len(folds), kind, len(rows), place), base
+
+
+def _refit(
+    best: Candidate,
+    selection: Selection,
+    table: FingerprintTable,
+    base: FeatureSpec,
+    config: TrainConfig,
+    place_model: Any,
+    on_epoch_end: EpochCallback | None,
+    cancel: threading.Event | None,
+) -> Part:
+    """The chosen candidate trained on every row."""
+    places = places_of(table)
+    rssi, _ = match_columns(base, table)
+    xy = np.asarray(table.xy, float)
+    by_name = {c.name: c for c in selection.candidates}
+    if best.family == "blend":
+        dnn = _refit(
+            by_name[best.params["dnn"]], selection, table, base, config, place_model, on_epoch_end, cancel
+        )
+        knn = _refit(
+            by_name[best.params["knn"]], selection, table, base, config, place_model, on_epoch_end, cancel
+        )
+        w = float(best.params["dnn_weight"])
+        return BlendPart([(w, dnn), (1 - w, knn)])
+    if best.family in ("knn", "wknn"):
+        p = best.params
+        return per_building(
+            lambda r: fit_knn_part(
+                base,
+                rssi[r],
+                xy[r],
+                norm=p["norm"],
+                metric=p["metric"],
+                k=int(p["k"]),
+                weighted=bool(p["weighted"]),
+            ),
+            places,
+            place_model,
+            len(table),
+        )
+    epochs = int(np.median(best.best_epochs)) if best.best_epochs else config.epochs
+    members = DNN_ENSEMBLE if best.params["ensemble"] > 1 else 1
+    cfg = dataclasses.replace(
+        config,
+        model="dnn",
+        norm=best.params["norm"],
+        ap_dropout=best.params["ap_dropout"],
+        patience=best.params["patience"],
+        ensemble=members,
+        fixed_epochs=max(epochs, 1),
+    )
+    return per_building(
+        lambda r: fit_dnn_part(base, rssi[r], xy[r], cfg, on_epoch_end=on_epoch_end, cancel=cancel).part,
+        places,
+        place_model,
+        len(table),
+    )
+
+
+def train_auto(
+    table: FingerprintTable,
+    config: TrainConfig,
+    *,
+    on_epoch_end: EpochCallback | None = None,
+    cancel: threading.Event | None = None,
+    progress: Progress | None = None,
+    variants: dict[str, dict[str, Any]] | None = None,
+) -> Localizer:
+    """Select by grouped cross-validation, refit the best on every row (see the module docstring)."""
+    t0 = time.perf_counter()
+    selection, _ = select(table, config, progress=progress, cancel=cancel, variants=variants)
+    loc = fit_selected(selection, table, config, on_epoch_end=on_epoch_end, cancel=cancel, progress=progress)
+    loc.meta["train_seconds"] = round(time.perf_counter() - t0, 3)
+    return loc
+
+
+def fit_selected(
+    selection: Selection,
+    table: FingerprintTable,
+    config: TrainConfig,
+    *,
+    on_epoch_end: EpochCallback | None = None,
+    cancel: threading.Event | None = None,
+    progress: Progress | None = None,
+) -> Localizer:
+    """The selection's best candidate (and floor vote) trained on every row of `table`, which
+    may hold more rows than were cross-validated (the refit after a held-out evaluation)."""
+    t0 = time.perf_counter()
+    places = places_of(table)
+    base = fit_spec(table, fill_value=config.fill_value, norm="none")
+    rssi, _ = match_columns(base, table)
+    place_model = None
+    if selection.place is not None:
+        p = selection.place
+        place_model = fit_place_model(
+            base,
+            rssi,
+            places,
+            norm=p["norm"],
+            metric=p["metric"],
+            k=int(p["k"]),
+            weighted=bool(p["weighted"]),
+        )
+    if progress is not None:
+        progress(f"fitting {selection.best.name} on all {len(table)} rows", 0.99)
+    regressor = _refit(selection.best, selection, table, base, config, place_model, on_epoch_end, cancel)
+    meta = training_meta(table, config, places)
+    meta["selection"] = selection.describe()
+    meta["train_seconds"] = round(time.perf_counter() - t0, 3)
+    main = regressor.parts[0][1] if isinstance(regressor, BlendPart) else regressor
+    loc = Localizer("auto", getattr(main, "spec", base), regressor, place_model, meta)
+    loc.meta[CANDIDATES_META] = selection.to_csv()
+    loc.meta[SELECTION_META] = selection
+    return loc

@@ -1,0 +1,249 @@
+"""The parts a trained localiser is made of, behind one interface, and how each is stored.
+
+Every part maps RSSI rows in the model's AP order (NaN = unheard) to positions, with its own
+input normalisation (`FeatureSpec.norm`), so a blend can mix a powed-Sørensen WKNN with a
+DNN on scaled inputs:
+
+* `KNNPart` — (W)KNN over stored fingerprints (`pipeline.knn`).
+* `DNNPart` — one or more of the paper's networks (a seed ensemble averages their outputs).
+* `BlendPart` — a convex combination of other parts (weights chosen by cross-validation).
+* `PerPlacePart` — one part per building (or floor), each row routed by the predicted place.
+
+`PlaceModel` predicts floor and building by a weighted KNN vote.
+
+Storage (`to_json` / `part_from_json`): the structure goes into model.json; arrays into
+``fingerprints.npz`` (no pickles) and network weights into ``model.pt`` (one state_dict, keys
+prefixed by the part's key), so both load with `allow_pickle=False` / `weights_only=True`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from pipeline.features import FeatureSpec, transform
+from pipeline.knn import KNNRegressor, vote
+from pipeline.model import PaperDNN
+
+
+@dataclass
+class Store:
+    """Arrays and tensors collected while a part tree is written (or read)."""
+
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    tensors: dict[str, torch.Tensor] = field(default_factory=dict)
+    parts_written: int = 0
+
+    def key(self, stem: str) -> str:
+        """A unique key for the next part written (its arrays/tensors are prefixed with it)."""
+        self.parts_written += 1
+        return f"{stem}{self.parts_written}"
+
+
+class Part(Protocol):
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray: ...
+    def to_json(self, store: Store) -> dict[str, Any]: ...
+
+
+@dataclass
+class KNNPart:
+    spec: FeatureSpec
+    knn: KNNRegressor
+
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
+        return self.knn.predict(transform(self.spec, rssi))
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        key = store.key("knn")
+        store.arrays[f"{key}.features"] = self.knn.features
+        store.arrays[f"{key}.positions"] = self.knn.positions
+        return {
+            "type": "knn",
+            "key": key,
+            "norm": _norm_json(self.spec),
+            "k": self.knn.k,
+            "weighted": self.knn.weighted,
+            "metric": self.knn.metric,
+            "rows": len(self.knn.features),
+        }
+
+
+@dataclass
+class DNNPart:
+    spec: FeatureSpec
+    nets: list[PaperDNN]
+    target_mean: np.ndarray
+    target_std: np.ndarray
+
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(transform(self.spec, rssi))
+        with torch.no_grad():
+            out = torch.stack([net(x) for net in self.nets]).mean(dim=0).numpy().astype(float)
+        return out * self.target_std + self.target_mean
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        key = store.key("dnn")
+        for i, net in enumerate(self.nets):
+            for name, tensor in net.state_dict().items():
+                store.tensors[f"{key}.m{i}.{name}"] = tensor
+        return {
+            "type": "dnn",
+            "key": key,
+            "norm": _norm_json(self.spec),
+            "members": len(self.nets),
+            "architecture": self.nets[0].architecture(),
+            "output_normalisation": {
+                "mean": [float(v) for v in self.target_mean],
+                "std": [float(v) for v in self.target_std],
+            },
+        }
+
+
+@dataclass
+class BlendPart:
+    parts: list[tuple[float, Part]]
+
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
+        total = sum(w for w, _ in self.parts)
+        return sum(w * p.predict_rssi(rssi) for w, p in self.parts) / total
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        return {
+            "type": "blend",
+            "parts": [{"weight": float(w), "part": p.to_json(store)} for w, p in self.parts],
+        }
+
+
+@dataclass
+class PlaceModel:
+    """Floor and building of a scan: weighted vote of its k nearest training fingerprints."""
+
+    spec: FeatureSpec
+    knn: KNNRegressor  # positions unused
+    floor: np.ndarray | None  # (n,) int64 per training row
+    building: np.ndarray | None  # (n,) str per training row
+
+    def predict_rssi(self, rssi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        idx, dist = self.knn.neighbours(transform(self.spec, rssi))
+        floor = None if self.floor is None else vote(self.floor[idx], dist, self.knn.weighted)
+        building = None if self.building is None else vote(self.building[idx], dist, self.knn.weighted)
+        return floor, building
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        store.arrays["places.features"] = self.knn.features
+        if self.floor is not None:
+            store.arrays["places.floor"] = np.asarray(self.floor, np.int64)
+        if self.building is not None:
+            store.arrays["places.building"] = np.asarray(self.building, dtype=str)
+        return {
+            "type": "knn_vote",
+            "norm": _norm_json(self.spec),
+            "k": self.knn.k,
+            "weighted": self.knn.weighted,
+            "metric": self.knn.metric,
+            "floors": None if self.floor is None else sorted({int(f) for f in self.floor}),
+            "buildings": None if self.building is None else sorted({str(b) for b in self.building}),
+        }
+
+
+@dataclass
+class PerPlacePart:
+    """One regressor per building: a row goes to the regressor of its predicted building."""
+
+    places: PlaceModel
+    parts: dict[str, Part]
+
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
+        _, building = self.places.predict_rssi(rssi)
+        out = np.zeros((len(rssi), 2))
+        for label, part in self.parts.items():
+            rows = np.flatnonzero(building == label)
+            if len(rows):
+                out[rows] = part.predict_rssi(rssi[rows])
+        return out
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        return {"type": "per_building", "parts": {k: p.to_json(store) for k, p in self.parts.items()}}
+
+
+def _norm_json(spec: FeatureSpec) -> dict[str, Any]:
+    return {"norm": spec.norm, "mean": list(spec.mean), "std": list(spec.std)}
+
+
+def _spec(base: FeatureSpec, data: dict[str, Any]) -> FeatureSpec:
+    return FeatureSpec(
+        base.bssids,
+        base.fill_value,
+        str(data["norm"]),
+        tuple(float(v) for v in data.get("mean", ())),
+        tuple(float(v) for v in data.get("std", ())),
+    )
+
+
+def part_from_json(
+    data: dict[str, Any], base: FeatureSpec, store: Store, places: PlaceModel | None = None
+) -> Part:
+    """Rebuild a part tree written by `to_json` (KeyError/ValueError on a broken description)."""
+    kind = data["type"]
+    if kind == "knn":
+        key = data["key"]
+        knn = KNNRegressor(k=int(data["k"]), weighted=bool(data["weighted"]), metric=str(data["metric"]))
+        features, positions = store.arrays[f"{key}.features"], store.arrays[f"{key}.positions"]
+        if features.ndim != 2 or features.shape[1] != base.n_inputs or len(positions) != len(features):
+            raise ValueError(f"{key}: {features.shape} fingerprints do not match the {base.n_inputs} APs")
+        return KNNPart(_spec(base, data["norm"]), knn.fit(features, positions))
+    if kind == "dnn":
+        key = data["key"]
+        arch = data["architecture"]
+        nets = []
+        for i in range(int(data["members"])):
+            net = PaperDNN(base.n_inputs, tuple(arch["layers"][:-1]))
+            prefix = f"{key}.m{i}."
+            net.load_state_dict(
+                {k[len(prefix) :]: v for k, v in store.tensors.items() if k.startswith(prefix)}
+            )
+            net.eval()
+            nets.append(net)
+        norm = data["output_normalisation"]
+        return DNNPart(
+            _spec(base, data["norm"]), nets, np.asarray(norm["mean"], float), np.asarray(norm["std"], float)
+        )
+    if kind == "blend":
+        return BlendPart(
+            [(float(p["weight"]), part_from_json(p["part"], base, store, places)) for p in data["parts"]]
+        )
+    if kind == "per_building":
+        if places is None or places.building is None:
+            raise ValueError("a per-building model needs the building classifier")
+        return PerPlacePart(
+            places, {str(k): part_from_json(v, base, store, places) for k, v in data["parts"].items()}
+        )
+    raise ValueError(f"unknown part type {kind!r}")
+
+
+def places_from_json(data: dict[str, Any], base: FeatureSpec, store: Store) -> PlaceModel:
+    knn = KNNRegressor(k=int(data["k"]), weighted=bool(data["weighted"]), metric=str(data["metric"]))
+    features = store.arrays["places.features"]
+    knn.fit(features, np.zeros((len(features), 2)))
+    floor = store.arrays.get("places.floor")
+    building = store.arrays.get("places.building")
+    return PlaceModel(
+        _spec(base, data["norm"]),
+        knn,
+        None if floor is None else floor.astype(np.int64),
+        None if building is None else building.astype(object),
+    )
+
+
+def dnn_members(part: Part) -> list[PaperDNN]:
+    """Every network in a part tree (for tests and descriptions)."""
+    if isinstance(part, DNNPart):
+        return list(part.nets)
+    if isinstance(part, BlendPart):
+        return [n for _, p in part.parts for n in dnn_members(p)]
+    if isinstance(part, PerPlacePart):
+        return [n for p in part.parts.values() for n in dnn_members(p)]
+    return []

@@ -166,6 +166,8 @@ class Experiment:
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name, "model": self.localizer.kind,
                                "split": self.split.describe(), **self.extra}
+        if "selection" in self.localizer.meta:
+            out["chosen"] = self.localizer.meta["selection"]["chosen"]
         if self.evaluation is not None:
             out.update(self.evaluation.to_dict())
         return out

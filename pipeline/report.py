@@ -111,22 +111,30 @@ def _json_default(o: Any) -> Any:
 
 
 def models_section(results: Sequence[Mapping[str, Any]]) -> Section:
-    """DNN vs KNN vs WKNN on random and blocked splits (rows: Experiment.to_dict() results)."""
+    """auto vs DNN vs KNN vs WKNN on random and blocked splits (rows: Experiment.to_dict() results)."""
     rows = []
     for r in results:
         m = r["vs_labels"]
         t = r.get("vs_truth", {})
-        rows.append([r["model"], r["split"]["kind"], r["split"]["test"], m["rmse"], m["mae"], m["mean"],
-                     m["median"], m["p75"], m["p95"], t.get("mean")])
-    rows.append(["paper DNN", "random", "?", PAPER_RMSE_M, PAPER_MAE_M, None, None, None, None, None])
-    md = markdown_table(
-        ["model", "split", "test RPs", "RMSE", "MAE", "mean", "median", "P75", "P95", "mean vs truth"], rows)
+        split = r["split"]
+        kind = f"{split['kind']} (optimistic)" if split.get("optimistic") else split["kind"]
+        chosen = r.get("chosen", "")
+        rows.append([r["model"] + (f" ({chosen})" if chosen else ""), kind, split.get("train", "?"),
+                     split["test"], m["rmse"], m["mae"], m["mean"], m["median"], m["p75"], m["p95"],
+                     t.get("mean")])
+    rows.append(["paper DNN", "random (optimistic)", "?", "?", PAPER_RMSE_M, PAPER_MAE_M,
+                 None, None, None, None, None])
+    header = ["model", "split", "train RPs", "test RPs", "RMSE", "MAE", "mean", "median", "P75", "P95",
+              "mean vs truth"]
+    md = markdown_table(header, rows)
     md += ("\n\nRMSE/MAE are the paper's per-coordinate metrics (m); mean…P95 are Euclidean errors (m) "
            "against the CSV's positions; *mean vs truth* scores the same predictions against the "
-           "simulator's true pose. A random split tests on near-duplicates of training scans; the "
-           "blocked split holds out whole 1 m × 1 m areas; *visit2* scores the random-split models on "
-           "a second survey of the same building (new scan noise), the field's usual test.")
-    return Section("models", "Localisation models (DNN vs KNN vs WKNN)", md, list(results))
+           "simulator's true pose. The **random** split (the paper's) tests on near-duplicates of "
+           "training scans and is **optimistic**; the blocked split holds out whole 1 m × 1 m areas; "
+           "*visit2* scores the blocked-split models on a second survey of the same building (new "
+           "scan noise), the field's usual test. *auto* is chosen by grouped cross-validation on the "
+           "training rows only (the candidate it chose in brackets).")
+    return Section("models", "Localisation models (auto, DNN, KNN, WKNN)", md, list(results))
 
 
 def rp_study_section(rows: Sequence[Mapping[str, Any]]) -> Section:

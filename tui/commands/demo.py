@@ -143,9 +143,10 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
         raise InputError(f"the survey gave only {len(table)} reference points; use a longer --duration")
     truth = read_truth(out / "survey.csv", len(table))
 
-    step("train + evaluate: DNN, KNN, WKNN on random and blocked splits")
-    dnn = TrainConfig(seed=seed, epochs=20 if fast else 100)
-    kinds = {"dnn": dnn, "knn": TrainConfig(model="knn", seed=seed),
+    step("train + evaluate: auto, DNN, KNN, WKNN on the random (optimistic) and blocked splits")
+    dnn = TrainConfig(model="dnn", seed=seed, epochs=20 if fast else 100)
+    kinds = {"auto": TrainConfig(model="auto", seed=seed, epochs=20 if fast else 100, folds=3 if fast else 5),
+             "dnn": dnn, "knn": TrainConfig(model="knn", seed=seed),
              "wknn": TrainConfig(model="wknn", seed=seed)}
     results, errors_by_split, experiments = [], {}, {}
     for split_kind in ("random", "block"):
@@ -169,10 +170,11 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     visit_truth = read_truth(visit_dir / "visit2.csv", len(visit.table))
     errors_by_split["visit2"] = {}
     for name in kinds:
-        exp = experiments[(name, "random")]
+        exp = experiments[(name, "block")]  # trained without the held-out blocks of survey 1
         ev = evaluate(exp.localizer, visit.table, visit_truth)
         results.append({"name": f"{name}/visit2", "model": name,
-                        "split": {"kind": "visit2", "train": len(exp.split.train), "test": len(visit.table)},
+                        "split": {"kind": "visit2", "train": len(exp.split.train), "test": len(visit.table),
+                                  "optimistic": False},
                         **ev.to_dict()})
         errors_by_split["visit2"][name] = ev.errors
 
@@ -282,8 +284,11 @@ def run(args: argparse.Namespace) -> int:
     for r in models:
         m = r["vs_labels"]
         t = r.get("vs_truth", {}).get("mean")
-        print(f"  {r['model']:4s} {r['split']['kind']:6s} RMSE {m['rmse']:.2f} MAE {m['mae']:.2f} "
-              f"mean {m['mean']:.2f} P95 {m['p95']:.2f} m" + (f"  (vs truth mean {t:.2f} m)" if t else ""))
+        split = r["split"]
+        label = f"{split['kind']}{' (optimistic)' if split.get('optimistic') else ''}"
+        print(f"  {r['model']:4s} {label:19s} {split['train']:4d}/{split['test']:<4d} RMSE {m['rmse']:.2f} "
+              f"MAE {m['mae']:.2f} mean {m['mean']:.2f} P95 {m['p95']:.2f} m"
+              + (f"  (vs truth mean {t:.2f} m)" if t else ""))
     print("  paper DNN (random split): RMSE 0.27 MAE 0.19 m")
     return 0
 

@@ -41,6 +41,7 @@ from pipeline.trajectory import NS_PER_S, Trajectory, compose, invert, yaw_from_
 
 STORAGE_SUFFIXES = (".db3", ".mcap")
 WIFI_TOPIC = "/wifi/scan"
+EVENT_TOPIC = "/survey/event"
 GROUND_TRUTH_TOPIC = "/sim/ground_truth"
 POSE_TYPES = (schema.ODOMETRY, schema.POSE_STAMPED, schema.POSE_COV_STAMPED)
 # Pose topics of common ROS 2 localisation/SLAM stacks, tried by the "auto" pose source.
@@ -439,6 +440,31 @@ def read_wifi(bag: Bag, topic: str = WIFI_TOPIC) -> WifiScans:
         raise BagError(f"bag {bag.path}: {topic} has no messages")
     records.sort(key=lambda r: r[0])
     return WifiScans.from_records(records, tuple(sorted(backends)))
+
+
+class SurveyEventRecord(NamedTuple):
+    """One /survey/event: header stamp, kind, label, position in `map` (NaN if none), data JSON."""
+
+    stamp_ns: int
+    kind: str
+    label: str
+    x: float
+    y: float
+    data: str
+
+
+def read_survey_events(bag: Bag, kinds: Iterable[str] | None = None) -> list[SurveyEventRecord]:
+    """The bag's survey events (of `kinds`, default all) by stamp; [] when the bag has no
+    /survey/event of our SurveyEvent type (a foreign bag)."""
+    if bag.msgtype(EVENT_TOPIC) != schema.SURVEY_EVENT:
+        return []
+    wanted = None if kinds is None else set(kinds)
+    out = []
+    for m in bag.messages([EVENT_TOPIC]):
+        e = m.msg
+        if wanted is None or e.kind in wanted:
+            out.append(SurveyEventRecord(_ns(e.header.stamp), e.kind, e.label, float(e.x), float(e.y), e.data))
+    return sorted(out, key=lambda r: r.stamp_ns)
 
 
 # --- fast CDR decoding of poses, tf and WiFi scans --------------------------------------------

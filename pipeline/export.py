@@ -11,7 +11,8 @@ Files written for `-o DIR/NAME.csv` (`sidecar_paths` is the one place that names
   cell area), RP count, RP/m², RP/s, alignment method, pose source, dropped scans, residuals,
   and the label error against /sim/ground_truth when the bag has it.
 * `NAME.rows.csv` — per row: Timestamp, scan index, t_ns, pose_ns, dt_s, gap_s, n_aps, the RP
-  pose, and (simulation) true_x/true_y and the label errors.
+  pose, `floor`/`building` when the survey recorded floor events (`pipeline.floors`), and
+  (simulation) true_x/true_y and the label errors.
 
 Privacy (`hash_bssids=True`, `wifi-survey export --hash-bssids [--salt S]`): every BSSID in the
 CSV header and aps.csv is replaced by `hash_bssid(bssid, salt)`, a keyed HMAC-SHA256 shaped as a
@@ -41,10 +42,11 @@ from pipeline.align import (
     align,
     label_error,
 )
-from pipeline.bagread import open_bag, read_ground_truth, read_trajectory, read_wifi
+from pipeline.bagread import open_bag, read_ground_truth, read_survey_events, read_trajectory, read_wifi
 from pipeline.channels import channel_of
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, write_csv
+from pipeline.fingerprints import FingerprintTable, rows_path, write_csv
+from pipeline.floors import FLOOR_KIND, FloorEvent, assign_floors, decode_floor_event
 from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean
 from pipeline.trajectory import NS_PER_S
 
@@ -59,7 +61,7 @@ def sidecar_paths(csv_path: str | Path) -> dict[str, Path]:
         "csv": csv_path,
         "aps": csv_path.with_name(APS_NAME),
         "survey": csv_path.with_name(SURVEY_NAME),
-        "rows": csv_path.with_name(f"{csv_path.stem}.rows.csv"),
+        "rows": rows_path(csv_path),
     }
 
 
@@ -165,10 +167,12 @@ def export_aligned(
     notes: tuple[str, ...] = (),
     hash_bssids: bool = False,
     salt: str | None = None,
+    floor_events: tuple[FloorEvent, ...] = (),
 ) -> ExportResult:
     """Write the CSV and its sidecars for an alignment (see the module docstring).
 
     `hash_bssids` replaces every BSSID by `hash_bssid(bssid, salt)` (salt None: a random one).
+    `floor_events` label each row with its floor/building (`pipeline.floors.assign_floors`).
     """
     paths = check_outputs(csv_path, force)
     table = aligned.table()
@@ -181,6 +185,13 @@ def export_aligned(
     rows["x"] = aligned.x
     rows["y"] = aligned.y
     rows["yaw"] = aligned.yaw
+    floors = assign_floors(aligned.t_ns, floor_events)
+    floor_notes: tuple[str, ...] = ()
+    if floors is not None:
+        for name, values in floors.columns().items():
+            rows[name] = values
+        if len(floors.distinct_floors()) > 1:
+            floor_notes = ("rows of several floors: each floor's positions are in that floor's own map frame",)
     error_summary: dict[str, float] = {}
     if truth is not None:
         err = label_error(aligned, truth)
@@ -216,7 +227,8 @@ def export_aligned(
         "residual_dt_s": _stats(aligned.dt_s),
         "residual_gap_s": _stats(aligned.gap_s),
         "ground_truth": error_summary or None,
-        "notes": [*aligned.trajectory.notes, *s.notes, *notes],
+        "floors": floors.summary() if floors is not None else None,
+        "notes": [*aligned.trajectory.notes, *s.notes, *notes, *floor_notes],
         "bssids_hashed": bool(hash_bssids),
         "bssid_salt": ("given" if salt is not None else "random, not stored") if hash_bssids else None,
     }
@@ -246,8 +258,10 @@ def export_bag(
         scans = read_wifi(bag)
         trajectory = read_trajectory(bag, pose_source)
         truth = read_ground_truth(bag)
+        floor_events = tuple(decode_floor_event(e.stamp_ns, e.label, e.data)
+                             for e in read_survey_events(bag, [FLOOR_KIND]))
         info = bag.info
     aligned = align(scans, trajectory, method, max_gap_s=max_gap_s, scan_time=scan_time)
     return export_aligned(aligned, csv_path, source_bag=str(Path(bag_path).resolve()),
                           bag_duration_s=info.duration_s, truth=truth, force=force, cell=cell,
-                          notes=info.notes, hash_bssids=hash_bssids, salt=salt)
+                          notes=info.notes, hash_bssids=hash_bssids, salt=salt, floor_events=floor_events)

@@ -19,6 +19,13 @@ from pipeline.errors import InputError
 POSITION_COLUMNS = ("Timestamp", "X_Pos", "Y_Pos")
 
 
+def rows_path(csv_path: str | Path) -> Path:
+    """The rows sidecar of a fingerprint CSV (per-row extras: floor, building, residuals, ...):
+    `DIR/NAME.rows.csv` beside `DIR/NAME.csv`."""
+    csv_path = Path(csv_path)
+    return csv_path.with_name(f"{csv_path.stem}.rows.csv")
+
+
 @dataclass
 class FingerprintTable:
     """Rows = reference points. `rssi[i, j]` is AP `bssids[j]` in row i, NaN when not heard.

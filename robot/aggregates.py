@@ -96,6 +96,7 @@ class LiveAggregates:
         self._heat: dict[str, CellAccumulator] = {}
         self._aps: dict[str, dict] = {}
         self._scan_ends: list[int] = []
+        self._samples: list[tuple[float, float]] = []  # each scan's reference-point position
         self._first_ns: int | None = None
         self._last_ns: int | None = None
         self._distance = 0.0
@@ -111,6 +112,7 @@ class LiveAggregates:
             self._touch(scan.end_ns)
             if rp is not None:
                 self._coverage.add(rp.x, rp.y, 1.0)
+                self._samples.append((rp.x, rp.y))
             for b, pose in placed:
                 row = self._aps.get(b.bssid)
                 if row is None:
@@ -186,6 +188,11 @@ class LiveAggregates:
         area = cov.area_covered_m2
         return self.scans_total / area if area > 0 else 0.0
 
+    def samples(self) -> np.ndarray:
+        """(n, 2) reference-point positions of the scans (the pose at each scan's mid time)."""
+        with self._lock:
+            return np.array(self._samples, dtype=float).reshape(-1, 2)
+
     def heatmap(self, bssid: str) -> np.ndarray:
         """(ny, nx) mean RSSI of one AP; NaN where it was not heard."""
         with self._lock:
@@ -208,3 +215,42 @@ class LiveAggregates:
     def aps_seen(self) -> int:
         with self._lock:
             return len(self._aps)
+
+
+FloorKey = tuple[int | None, str | None]  # (floor, building); (None, None) = the floor was never set
+
+
+class FloorAggregates:
+    """One `LiveAggregates` per floor of a survey (a building surveyed floor by floor).
+
+    The map shows the current floor's coverage, heatmaps and samples only; coming back to a floor
+    continues that floor's own aggregates.
+
+    Args:
+        make: builds the empty aggregates of a floor (the survey-area grid).
+    """
+
+    def __init__(self, make: Callable[[], LiveAggregates]) -> None:
+        self._make = make
+        self._lock = threading.Lock()
+        self._by_floor: dict[FloorKey, LiveAggregates] = {}
+
+    def select(self, key: FloorKey) -> LiveAggregates:
+        """The aggregates of floor `key` (new and empty the first time)."""
+        with self._lock:
+            agg = self._by_floor.get(key)
+            if agg is None:
+                agg = self._by_floor[key] = self._make()
+            return agg
+
+    def reset(self, key: FloorKey) -> LiveAggregates:
+        """Forget every floor (a new recording), then `select(key)`."""
+        with self._lock:
+            self._by_floor.clear()
+        return self.select(key)
+
+    def scans_by_floor(self) -> dict[FloorKey, int]:
+        """Scans counted on each floor that has any."""
+        with self._lock:
+            floors = list(self._by_floor.items())
+        return {key: agg.scans_total for key, agg in floors if agg.scans_total}

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
+from pipeline.floors import floor_setting
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -86,6 +87,8 @@ class SurveyConfig:
     samples_per_cell: int = 3  # coverage target
     survey_speed: float = 0.2  # autopilot speed, m/s
     grid_scans: int = 5  # ground-truth grid mode: scans per point
+    floor: int | None = None  # the level surveyed (pipeline.floors: -99..999, 0 = ground); None = not set
+    building: str = ""  # a short building label ("" = not set); needs a floor
 
 
 @dataclass(frozen=True)
@@ -132,6 +135,9 @@ def _build(cls: type, values: dict[str, Any], section: str) -> Any:
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise InputError(f"config [{section}] {name}: expected true or false")
+        elif default is None:  # an optional setting: only the survey's floor (an integer level)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise InputError(f"config [{section}] {name}: expected an integer")
         elif isinstance(default, float):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise InputError(f"config [{section}] {name}: expected a number")
@@ -155,6 +161,9 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         if not isinstance(raw, dict):
             raise InputError(f"config: [{f.name}] must be a table")
         built[f.name] = _build(cls, raw, f.name)
+    survey = built["survey"]
+    floor_setting(survey.floor, survey.building, floor_name="config [survey] floor",
+                  building_name="config [survey] building")
     return Config(**built)
 
 

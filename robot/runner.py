@@ -244,6 +244,8 @@ class SurveyResult:
     estop: bool = False
     collisions: int = 0  # times the simulated robot touched a wall or furniture
     events: tuple[str, ...] = field(default_factory=tuple)
+    floor: int | None = None  # the floor label the survey recorded ([survey] floor), None = not set
+    building: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -342,4 +344,6 @@ def headless_survey(
         estop=stats.estop_latched,
         collisions=int(getattr(sim, "collisions", 0)),
         events=tuple(events),
+        floor=stats.floor,
+        building=stats.building,
     )

@@ -27,9 +27,10 @@ import numpy as np
 
 from pipeline import schema
 from pipeline.errors import InputError
+from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
 from pipeline.grid import GridSpec
 from robot import rosmsg
-from robot.aggregates import LiveAggregates, polygon_mask
+from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
 from robot.config import Config
 from robot.devices import (
@@ -69,7 +70,7 @@ class SessionEvent:
 
     stamp_ns: int
     level: str
-    kind: str  # "recording" | "estop" | "teleop" | "scan" | "fault" | "mark" | "grid" | "safety"
+    kind: str  # "recording" | "estop" | "teleop" | "scan" | "fault" | "mark" | "grid" | "safety" | "floor"
     text: str
 
 
@@ -109,6 +110,10 @@ class SessionStats:
     drift_m: float | None = None  # |estimated − true| position now (simulator only)
     max_drift_m: float | None = None
     estimator_status: str = "ok"
+    floor: int | None = None  # the floor the operator set (None: never set); the counts above are its own
+    building: str | None = None
+    floors_surveyed: int = 0  # floors with scans in this recording (or session), the current one included
+    scans_all_floors: int = 0
 
 
 class OdometryOnlyEstimator:
@@ -206,7 +211,12 @@ class SurveySession:
         self._drift_ns: int | None = None
         self._grid: GridCollector | None = None
         self._recent_events: deque[SessionEvent] = deque(maxlen=200)
-        self.aggregates = self._new_aggregates()
+        self._floor, self._building = floor_setting(config.survey.floor, config.survey.building,
+                                                    floor_name="config [survey] floor",
+                                                    building_name="config [survey] building")
+        self._floor_aggregates = FloorAggregates(self._new_aggregates)
+        self.aggregates = self._floor_aggregates.select(self._floor_key())
+        """The current floor's live aggregates (robot.aggregates.LiveAggregates)."""
 
     # ------------------------------------------------------------ helpers
     def _new_aggregates(self) -> LiveAggregates:
@@ -425,14 +435,55 @@ class SurveySession:
         path.parent.mkdir(parents=True, exist_ok=True)
         rec = BagRecorder(path, storage=self.config.survey.storage).open()
         with self._lock:
-            self.aggregates = self._new_aggregates()
+            self.aggregates = self._floor_aggregates.reset(self._floor_key())
             self._rec_started_ns = now
         with self._rec_lock:
             self._recorder = rec
         self._record("/tf_static", now, lambda: rosmsg.static_tf(now))
         self._record_event("start", path.name, json.dumps(self._source_info(), separators=(",", ":")))
+        if self._floor is not None:
+            self._record_floor_event()
         self._emit("info", "recording", f"recording to {path}")
         return path
+
+    # ------------------------------------------------------------ floors
+    @property
+    def floor(self) -> int | None:
+        """The floor the operator set (None: never set)."""
+        return self._floor
+
+    @property
+    def building(self) -> str | None:
+        return self._building
+
+    def _floor_key(self) -> FloorKey:
+        return (self._floor, self._building)
+
+    def _record_floor_event(self) -> None:
+        assert self._floor is not None
+        self._record_event(FLOOR_KIND, str(self._floor), floor_event_data(self._floor, self._building))
+
+    def set_floor(self, floor: Any, building: Any = None) -> bool:
+        """The robot is on `floor` (of `building`; None/"" = no building) from now on.
+
+        While recording, a /survey/event kind "floor" records the change (export labels each
+        scan with the latest floor event at or before it); the live map switches to that floor's
+        aggregates. Returns False (and records nothing) when floor and building are unchanged.
+
+        Raises:
+            InputError: not a floor number, or a bad building label (`pipeline.floors`).
+        """
+        floor, building = floor_setting(floor, building)
+        if (floor, building) == self._floor_key():
+            return False
+        with self._lock:
+            self._floor, self._building = floor, building
+            self.aggregates = self._floor_aggregates.select(self._floor_key())
+        if self.recording:
+            self._record_floor_event()
+        where = f"floor {floor}" + (f" of building {building}" if building else "")
+        self._emit("info", "floor", f"now on {where}" + (" (recorded)" if self.recording else ""))
+        return True
 
     def _source_info(self) -> dict[str, Any]:
         return {
@@ -640,6 +691,7 @@ class SurveySession:
         counts = rec.counts() if rec is not None else None
         started = self._rec_started_ns if self._rec_started_ns is not None else self._start_ns
         state = self._last_state
+        by_floor = self._floor_aggregates.scans_by_floor()
         return SessionStats(
             recording=rec is not None,
             bag_path=rec.path if rec is not None else None,
@@ -672,6 +724,10 @@ class SurveySession:
             drift_m=self._drift,
             max_drift_m=self._max_drift,
             estimator_status=self.estimator.status(),
+            floor=self._floor,
+            building=self._building,
+            floors_surveyed=len(set(by_floor) | {self._floor_key()}),
+            scans_all_floors=sum(by_floor.values()),
         )
 
     # ------------------------------------------------------------ shutdown

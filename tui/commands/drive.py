@@ -37,7 +37,29 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, help="maximum training epochs for `t` (default: the paper's 100)")
     p.add_argument("--colors", choices=COLOR_CHOICES, default="auto",
                    help="colour depth of the map (default: what the terminal reports)")
+    add_floor_options(p)
     p.set_defaults(run=run)
+
+
+def add_floor_options(p: argparse.ArgumentParser) -> None:
+    """--floor / --building: the level (and building) the survey starts on ([survey] floor, building)."""
+    p.add_argument("--floor", metavar="F",
+                   help="the floor surveyed, an integer level (0 = ground, negative below; default: "
+                        "[survey] floor, else not set); recorded in the bag, exported per row")
+    p.add_argument("--building", metavar="B",
+                   help="a short building label for the floor (default: [survey] building)")
+
+
+def apply_floor_options(config: Config, args: argparse.Namespace) -> Config:
+    """The config with --floor/--building applied (one given keeps the config's other)."""
+    from pipeline.floors import floor_setting
+
+    if args.floor is None and args.building is None:
+        return config
+    floor = args.floor if args.floor is not None else config.survey.floor
+    building = args.building if args.building is not None else config.survey.building
+    floor, building = floor_setting(floor, building, floor_name="--floor", building_name="--building")
+    return replace_section(config, "survey", floor=floor, building=building or "")
 
 
 def config_for(args: argparse.Namespace) -> Config:
@@ -55,7 +77,7 @@ def config_for(args: argparse.Namespace) -> Config:
         config = replace_section(config, "teleop", source="keyboard")
     if args.epochs is not None and args.epochs < 1:
         raise InputError(f"--epochs must be >= 1, got {args.epochs}")
-    return config
+    return apply_floor_options(config, args)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,7 +5,8 @@ auto: the refined trajectory of `wifi-survey slam` if stored with the bag, else 
 map→odom→base_link, /survey/pose, AMCL/slam_toolbox/cartographer pose topics, odometry) aligned
 by --method (interp: pose interpolated at the scan's median seen time;
 nearest: nearest pose stamp; dtw: the paper's dynamic time warping). docs/alignment.md compares
-them.
+them. When the survey recorded the floor (`drive --floor`, the TUI's `f`), each row's floor and
+building go to NAME.rows.csv (`floor`, `building`) and survey.json lists the floors' row counts.
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ def run(args: argparse.Namespace) -> int:
         g = s["ground_truth"]
         print(f"  label error vs /sim/ground_truth: mean {g['err_mean_m']:.3f} m, "
               f"median {g['err_median_m']:.3f} m, p95 {g['err_p95_m']:.3f} m")
+    if s.get("floors"):
+        print("  floors: " + ", ".join(
+            f"{f['floor']}" + (f" of {f['building']}" if f.get("building") else "") + f" ({f['rows']} rows)"
+            for f in s["floors"]))
     for note in s["notes"]:
         print(f"  note: {note}")
     print(f"  also wrote {result.paths['aps'].name}, {result.paths['survey'].name}, "

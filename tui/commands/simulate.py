@@ -15,6 +15,7 @@ from pathlib import Path
 from pipeline.errors import InputError
 from robot.config import load_config, replace_section
 from robot.recorder import STORAGES
+from tui.commands.drive import add_floor_options, apply_floor_options
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -35,6 +36,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
                         "iw stand-in), in real time: takes --duration seconds")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_floor_options(p)  # the simulator has one world per floor: here the floor is a label
     p.set_defaults(run=run)
 
 
@@ -62,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         if not 0 < args.speed <= config.teleop.max_vx:
             raise InputError(f"--speed must be in (0, {config.teleop.max_vx:g}] m/s (the teleop cap)")
         config = replace_section(config, "survey", survey_speed=args.speed)
+    config = apply_floor_options(config, args)
 
     progress = None
     if not args.json and sys.stderr.isatty():
@@ -94,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
                      f"({result.area_covered_m2:.1f} m²), path crossed {result.path_coverage_pct:.0f} %"),
         ("pose vs truth", drift),  # the live best pose (lidar or odometry) against ground truth
         ("collisions", f"{result.collisions}"),
+        ("floor", "not set" if result.floor is None
+         else f"{result.floor}" + (f" (building {result.building})" if result.building else "")),
         ("messages", ", ".join(f"{t} {n}" for t, n in result.messages.items() if n)),
         ("wall time", f"{result.wall_s:.1f} s ({result.speedup:.0f}× real time; CPU {result.cpu_s:.1f} s)"),
     ]

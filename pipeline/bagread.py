@@ -463,7 +463,8 @@ def read_survey_events(bag: Bag, kinds: Iterable[str] | None = None) -> list[Sur
     for m in bag.messages([EVENT_TOPIC]):
         e = m.msg
         if wanted is None or e.kind in wanted:
-            out.append(SurveyEventRecord(_ns(e.header.stamp), e.kind, e.label, float(e.x), float(e.y), e.data))
+            out.append(SurveyEventRecord(_ns(e.header.stamp), e.kind, e.label, float(e.x), float(e.y),
+                                         e.data))
     return sorted(out, key=lambda r: r.stamp_ns)
 
 

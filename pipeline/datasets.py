@@ -7,9 +7,11 @@ LATITUDE (metres in a local or projected frame — our X_Pos and Y_Pos), ALTITUD
 BUILDINGID, and in UJIIndoorLoc SPACEID, RELATIVEPOSITION, USERID, PHONEID, TIMESTAMP.
 
 Mapping: +100 → NaN (unheard; the model's fill value replaces it, not the CSV); X_Pos =
-LONGITUDE, Y_Pos = LATITUDE; Timestamp = TIMESTAMP when present, else the row index; every
-other metadata column (floor, building, …) goes into `extras` with a lower-case name. AP column
-names are kept as they are, so imported tables match their source column for column.
+LONGITUDE, Y_Pos = LATITUDE; Timestamp = TIMESTAMP when present, else the row index; FLOOR →
+`floor` (an integer level, `pipeline.floors`; "3.0" reads as 3, text is refused naming its line),
+BUILDINGID → `building` (a label: 1.0 → "1"); every other metadata column goes into `extras`
+with a lower-case name. AP column names are kept as they are, so imported tables match their
+source column for column.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import pandas as pd
 
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
+from pipeline.floors import BUILDING_COLUMN, FLOOR_COLUMN, building_values, floor_values
 
 NOT_DETECTED = 100.0
 X_COLUMN, Y_COLUMN, TIME_COLUMN = "LONGITUDE", "LATITUDE", "TIMESTAMP"
@@ -37,6 +40,21 @@ def _read_frame(path: Path, nrows: int | None = None) -> pd.DataFrame:
         return pd.read_csv(path, nrows=nrows)
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+
+
+_EXTRA_NAMES = {"FLOOR": FLOOR_COLUMN, "BUILDINGID": BUILDING_COLUMN}  # the rows sidecar's contract
+
+
+def _extra_values(path: Path, column: str, values: pd.Series) -> np.ndarray:
+    """A metadata column for `extras`: FLOOR as integer floors, BUILDINGID as labels, others as read."""
+    def where(i: int) -> str:
+        return f"{path} line {i + 2} {column}"  # line 1 is the header
+
+    if column == "FLOOR":
+        return floor_values(values.tolist(), where)
+    if column == "BUILDINGID":
+        return building_values(values.tolist(), where)
+    return values.to_numpy()
 
 
 def ap_columns_of(frame: pd.DataFrame) -> list[str]:
@@ -93,7 +111,7 @@ def read_public_csv(
     else:
         stamps = np.arange(len(frame), dtype=float)
     extras = pd.DataFrame(
-        {upper[c].lower(): frame[upper[c]].to_numpy() for c in METADATA_COLUMNS
+        {_EXTRA_NAMES.get(c, c.lower()): _extra_values(path, c, frame[upper[c]]) for c in METADATA_COLUMNS
          if c in upper and c not in (X_COLUMN, Y_COLUMN, TIME_COLUMN)}
     )
     return FingerprintTable(stamps, pos, wanted, rssi, extras if len(extras.columns) else pd.DataFrame())

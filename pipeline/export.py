@@ -191,7 +191,8 @@ def export_aligned(
         for name, values in floors.columns().items():
             rows[name] = values
         if len(floors.distinct_floors()) > 1:
-            floor_notes = ("rows of several floors: each floor's positions are in that floor's own map frame",)
+            floor_notes = ("rows of several floors: each floor's positions are in that floor's own "
+                           "map frame",)
     error_summary: dict[str, float] = {}
     if truth is not None:
         err = label_error(aligned, truth)

@@ -34,7 +34,8 @@ MIN_FLOOR, MAX_FLOOR = -99, 999  # wider than any building; 1e9 is a typo, not a
 MAX_BUILDING_LEN = 32
 FLOOR_KIND = "floor"  # /survey/event kind
 FLOOR_COLUMN, BUILDING_COLUMN = "floor", "building"
-_INTEGER_TEXT = re.compile(r"^[+-]?\d+(\.0*)?$")  # "3", "-1", "3.0" (how pandas writes an int column with gaps)
+# "3", "-1", "3.0" (how pandas writes an integer column that has gaps)
+_INTEGER_TEXT = re.compile(r"^[+-]?\d+(\.0*)?$")
 
 
 def _floor_rule() -> str:
@@ -72,7 +73,8 @@ def parse_floor(value: Any, where: str = "floor") -> int:
     return int(floor_values([value], lambda _i: where)[0])
 
 
-def building_values(values: Sequence[Any], where: Callable[[int], str], *, allow_empty: bool = True) -> np.ndarray:
+def building_values(values: Sequence[Any], where: Callable[[int], str], *,
+                    allow_empty: bool = True) -> np.ndarray:
     """Building labels (object array of str) from text or numbers (a BUILDINGID 1.0 → "1").
 
     An empty value (a sidecar row whose building is unknown) is "" when `allow_empty`.
@@ -88,7 +90,7 @@ def building_values(values: Sequence[Any], where: Callable[[int], str], *, allow
         elif isinstance(v, (int, np.integer)):
             label = str(int(v))
         elif isinstance(v, (float, np.floating)):
-            label = str(int(v)) if np.isfinite(v) and float(v).is_integer() else ("" if np.isnan(v) else str(v))
+            label = "" if np.isnan(v) else str(int(v)) if float(v).is_integer() else str(v)
         else:
             label = str(v).strip() if v is not None else ""
             if _INTEGER_TEXT.match(label) and "." in label:
@@ -192,6 +194,14 @@ class RowFloors:
             out.append(entry)
         return out
 
+    @classmethod
+    def of_extras(cls, extras: pd.DataFrame) -> RowFloors | None:
+        """The floor/building columns of a table's extras (already parsed), None without a floor."""
+        if FLOOR_COLUMN not in extras.columns:
+            return None
+        building = extras[BUILDING_COLUMN].to_numpy(dtype=object) if BUILDING_COLUMN in extras else None
+        return cls(extras[FLOOR_COLUMN].to_numpy(dtype=np.int64), building)
+
     def distinct_floors(self) -> list[int]:
         """The floor numbers present, ascending."""
         return sorted(set(self.floor.tolist()))
@@ -241,6 +251,16 @@ def read_row_floors(csv_path: str | Path, n_rows: int) -> RowFloors | None:
     building = (building_values(frame[BUILDING_COLUMN].tolist(), lambda i: f"{path} line {i + 2} building")
                 if BUILDING_COLUMN in frame else None)
     return RowFloors(floor, building)
+
+
+def describe_floors(summary: Iterable[dict[str, Any]]) -> str:
+    """`floor 3: 288 rows, floor 5: 12 rows` for a `RowFloors.summary()`, grouped by building when
+    known: `building A: floor 0: 40 rows, floor 1: 52 rows; building B: floor 0: 7 rows`."""
+    groups: dict[str | None, list[str]] = {}
+    for f in summary:
+        groups.setdefault(f.get("building") or None, []).append(f"floor {f['floor']}: {f['rows']} rows")
+    return "; ".join(", ".join(parts) if b is None else f"building {b}: " + ", ".join(parts)
+                     for b, parts in groups.items())
 
 
 def floor_file_name(path: str | Path, floor: int) -> Path:

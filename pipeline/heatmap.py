@@ -206,11 +206,12 @@ def render_heatmap(
     occupancy: Occupancy | str | Path | None = None,
     ssid: str = "",
     spec: GridSpec | None = None,
+    label: str = "",
 ) -> ApGrid:
     """Write one AP's cell-mean RSSI heatmap; returns the grid it drew.
 
     `spec` fixes the cells (e.g. the live view's survey-area grid); default: the grid covering
-    all reference points, on a cell-aligned origin.
+    all reference points, on a cell-aligned origin. `label` leads the title (e.g. "floor 3").
     """
     grid = ap_grid(table, resolve_ap(table, bssid), cell, spec)
     cell = grid.spec.cell
@@ -238,7 +239,8 @@ def render_heatmap(
     ax.scatter(table.xy[heard, 0], table.xy[heard, 1], s=5, c="k", lw=0, zorder=3, label="sample, heard")
     ax.legend(loc="upper right", fontsize=6, framealpha=0.7)
     name = f"{grid.bssid} ({ssid})" if ssid else grid.bssid
-    ax.set_title(f"{name}: cell mean of {int(heard.sum())} samples, {cell:g} m cells", fontsize=8)
+    lead = f"{label} · " if label else ""
+    ax.set_title(f"{lead}{name}: cell mean of {int(heard.sum())} samples, {cell:g} m cells", fontsize=8)
     _finish(fig, ax, Path(out_png), extents)
     return grid
 
@@ -249,8 +251,10 @@ def render_locations(
     *,
     cell: float = DEFAULT_CELL_M,
     occupancy: Occupancy | str | Path | None = None,
+    label: str = "",
 ) -> Path:
-    """Write the plot of all reference-point locations (on the map when one is given)."""
+    """Write the plot of all reference-point locations (on the map when one is given); `label`
+    leads the title."""
     spec = table_grid(table, cell)
     fig, ax = _figure(spec)
     extents = [(spec.x0, spec.x0 + spec.nx * spec.cell, spec.y0, spec.y0 + spec.ny * spec.cell)]
@@ -258,5 +262,6 @@ def render_locations(
     if map_extent:
         extents.append(map_extent)
     ax.scatter(table.xy[:, 0], table.xy[:, 1], s=6, c="tab:red", lw=0, zorder=2)
-    ax.set_title(f"{len(table)} location samples (reference points)", fontsize=8)
+    lead = f"{label} · " if label else ""
+    ax.set_title(f"{lead}{len(table)} location samples (reference points)", fontsize=8)
     return _finish(fig, ax, Path(out_png), extents)

@@ -19,6 +19,7 @@ from pipeline.align import DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_T
 from pipeline.bagread import pose_source_help
 from pipeline.errors import InputError
 from pipeline.export import export_bag
+from pipeline.floors import describe_floors
 from pipeline.grid import DEFAULT_CELL_M
 
 
@@ -79,9 +80,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  label error vs /sim/ground_truth: mean {g['err_mean_m']:.3f} m, "
               f"median {g['err_median_m']:.3f} m, p95 {g['err_p95_m']:.3f} m")
     if s.get("floors"):
-        print("  floors: " + ", ".join(
-            f"{f['floor']}" + (f" of {f['building']}" if f.get("building") else "") + f" ({f['rows']} rows)"
-            for f in s["floors"]))
+        print(f"  floors: {describe_floors(s['floors'])}")
     for note in s["notes"]:
         print(f"  note: {note}")
     print(f"  also wrote {result.paths['aps'].name}, {result.paths['survey'].name}, "

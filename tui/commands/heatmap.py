@@ -4,6 +4,11 @@ The grid is the one the TUI's live heatmap uses (pipeline.grid, default 0.33 m c
 floor tiles). --ap defaults to the AP heard most often. --map draws an occupancy map (ROS map
 YAML + PGM, e.g. from `wifi-survey slam`) underneath. --locations draws the location samples
 (all reference points) instead of an AP.
+
+Per floor: when the CSV's rows sidecar (NAME.rows.csv) has a `floor` column with more than one
+floor, one PNG per floor is written, OUT.floor<F>.png beside -o OUT.png, each with that floor's
+rows only (and its own most heard AP unless --ap; a floor where --ap was never heard gets no PNG,
+and says so); --floor F draws floor F alone to -o.
 """
 
 from __future__ import annotations
@@ -12,13 +17,15 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.fingerprints import read_csv
+from pipeline.fingerprints import FingerprintTable, read_csv, rows_path
+from pipeline.floors import floor_file_name, parse_floor, read_row_floors
 from pipeline.grid import DEFAULT_CELL_M
-from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+from pipeline.heatmap import ap_counts, render_heatmap, render_locations, resolve_ap
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -31,6 +38,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"cell size, m (default: {DEFAULT_CELL_M})")
     p.add_argument("--map", help="occupancy map YAML (ROS map_server format) to draw underneath")
     p.add_argument("--locations", action="store_true", help="draw all reference-point locations instead")
+    p.add_argument("--floor", metavar="F",
+                   help="draw this floor's rows only (the rows sidecar's floor column); default: one "
+                        "PNG per floor when the CSV has several")
     p.add_argument("--force", action="store_true", help="overwrite an existing PNG")
     p.add_argument("--json", action="store_true", help="print what was drawn as JSON")
     p.set_defaults(run=run)
@@ -53,35 +63,84 @@ def _ssid(csv_path: Path, bssid: str) -> str:
     return str(hit.iloc[0]) if len(hit) else ""
 
 
+def floor_jobs(table: FingerprintTable, csv: Path, out: Path, floor: str | None
+               ) -> list[tuple[Path, FingerprintTable, int | None]]:
+    """(PNG, rows, floor) to draw: the whole table, the --floor one, or one per floor."""
+    floors = read_row_floors(csv, len(table))
+    if floor is not None:
+        wanted = parse_floor(floor, "--floor")
+        if floors is None:
+            raise InputError(f"--floor: {csv} has no floor column (in {rows_path(csv).name})")
+        rows = floors.floor == wanted
+        if not rows.any():
+            have = ", ".join(map(str, floors.distinct_floors()))
+            raise InputError(f"--floor {wanted}: no rows on that floor (the CSV's floors: {have})")
+        return [(out, table.subset(rows), wanted)]
+    if floors is None or len(floors.distinct_floors()) < 2:
+        only = floors.distinct_floors() if floors is not None else []
+        return [(out, table, only[0] if only else None)]
+    return [(floor_file_name(out, f), table.subset(floors.floor == f), f) for f in floors.distinct_floors()]
+
+
+def _draw(args: argparse.Namespace, table: FingerprintTable, out: Path, bssid: str | None,
+          floor: int | None) -> dict[str, Any]:
+    label = f"floor {floor}" if floor is not None else ""
+    if args.locations:
+        render_locations(table, out, cell=args.cell, occupancy=args.map, label=label)
+        return {"png": str(out), "kind": "locations", "samples": len(table)}
+    bssid = resolve_ap(table, bssid)
+    grid = render_heatmap(table, out, bssid, cell=args.cell, occupancy=args.map,
+                          ssid=_ssid(Path(args.csv), bssid), label=label)
+    sampled = ~np.isnan(grid.mean)
+    return {
+        "png": str(out), "kind": "heatmap", "bssid": grid.bssid, "cell_m": args.cell,
+        "cells_sampled": int(sampled.sum()), "samples": int(grid.count.sum()),
+        "rssi_min": float(grid.mean[sampled].min()) if sampled.any() else None,
+        "rssi_max": float(grid.mean[sampled].max()) if sampled.any() else None,
+    }
+
+
+def _line(info: dict[str, Any], cell: float) -> str:
+    where = f"floor {info['floor']}: " if info.get("floor") is not None else ""
+    if "skipped" in info:
+        return f"{where}no PNG ({info['skipped']})"
+    if info["kind"] == "heatmap":
+        return (f"{where}{info['png']}: {info['bssid']}, {info['samples']} samples in "
+                f"{info['cells_sampled']} cells of {cell:g} m, cell means {info['rssi_min']:.1f} … "
+                f"{info['rssi_max']:.1f} dBm")
+    return f"{where}{info['png']}: {info['samples']} location samples"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.cell <= 0:
         raise InputError(f"--cell must be positive, got {args.cell}")
-    out = Path(args.output)
-    if out.is_dir():
-        raise InputError(f"output is a directory: {out}")
-    if out.exists() and not args.force:
-        raise InputError(f"output exists: {out} (use --force to overwrite)")
-    table = read_csv(args.csv)
-    if args.locations:
-        render_locations(table, out, cell=args.cell, occupancy=args.map)
-        info = {"png": str(out), "kind": "locations", "samples": len(table)}
-    else:
-        bssid = resolve_ap(table, args.ap)
-        grid = render_heatmap(table, out, bssid, cell=args.cell, occupancy=args.map,
-                              ssid=_ssid(Path(args.csv), bssid))
-        sampled = ~np.isnan(grid.mean)
-        info = {
-            "png": str(out), "kind": "heatmap", "bssid": grid.bssid, "cell_m": args.cell,
-            "cells_sampled": int(sampled.sum()), "samples": int(grid.count.sum()),
-            "rssi_min": float(grid.mean[sampled].min()) if sampled.any() else None,
-            "rssi_max": float(grid.mean[sampled].max()) if sampled.any() else None,
-        }
+    csv, out = Path(args.csv), Path(args.output)
+    table = read_csv(csv)
+    jobs = floor_jobs(table, csv, out, args.floor)
+    per_floor = len(jobs) > 1
+    if per_floor and args.map:
+        raise InputError("--map is one floor's map: choose the floor with --floor "
+                         f"(the CSV's floors: {', '.join(str(f) for _, _, f in jobs)})")
+    for png, _, _ in jobs:
+        if png.is_dir():
+            raise InputError(f"output is a directory: {png}")
+        if png.exists() and not args.force:
+            raise InputError(f"output exists: {png} (use --force to overwrite)")
+    # An unknown AP, or one never heard on any floor: refused before anything is drawn.
+    fixed_ap = resolve_ap(table, args.ap) if args.ap is not None and not args.locations else None
+    infos = []
+    for png, rows, floor in jobs:
+        if per_floor and not args.locations:  # one floor without the AP must not stop the others
+            heard = ap_counts(rows)
+            if not (heard[fixed_ap] if fixed_ap else any(heard.values())):
+                what = f"AP {fixed_ap} was" if fixed_ap else "no AP was"
+                infos.append({"floor": floor, "skipped": f"{what} never heard on this floor"})
+                continue
+        infos.append({**_draw(args, rows, png, fixed_ap, floor), "floor": floor})
     if args.json:
-        json.dump(info, sys.stdout, indent=2)
+        json.dump(infos if per_floor else infos[0], sys.stdout, indent=2)
         print()
-    elif info["kind"] == "heatmap":
-        print(f"{out}: {info['bssid']}, {info['samples']} samples in {info['cells_sampled']} cells of "
-              f"{args.cell:g} m, cell means {info['rssi_min']:.1f} … {info['rssi_max']:.1f} dBm")
     else:
-        print(f"{out}: {info['samples']} location samples")
+        for info in infos:
+            print(_line(info, args.cell))
     return 0

@@ -2,9 +2,11 @@
 
 Reads UJIIndoorLoc / SURIMI-format CSVs (one column per AP, +100 = not detected, LONGITUDE and
 LATITUDE in metres, FLOOR, BUILDINGID, …) and writes the paper's CSV (Timestamp,X_Pos,Y_Pos,
-<AP columns>, empty = unheard), so `train` and `evaluate` run on it unchanged. Floor, building
-and the other metadata go to NAME.rows.csv beside it. With --test FILE2 --test-output CSV2 the
-second file (the dataset's test split) is written with exactly the same AP columns.
+<AP columns>, empty = unheard), so `train` and `evaluate` run on it unchanged. The metadata go
+to NAME.rows.csv beside it: FLOOR as `floor` (an integer level; a FLOOR that is not an integer
+is refused, naming its line), BUILDINGID as `building` (a label), the others lower-cased. With
+--test FILE2 --test-output CSV2 the second file (the dataset's test split) is written with
+exactly the same AP columns.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 
 from pipeline.datasets import NOT_DETECTED, read_public_csv, shared_ap_columns
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, write_csv
+from pipeline.fingerprints import FingerprintTable, rows_path, write_csv
+from pipeline.floors import RowFloors, describe_floors
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -35,18 +38,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _rows_path(csv: Path) -> Path:
-    return csv.with_name(f"{csv.stem}.rows.csv")
-
-
 def _write(table: FingerprintTable, out: Path) -> dict:
     write_csv(table, out)
     if len(table.extras.columns):
-        table.extras.to_csv(_rows_path(out), index=False)
+        table.extras.to_csv(rows_path(out), index=False)
     heard = ~np.isnan(table.rssi)
+    floors = RowFloors.of_extras(table.extras)
     return {"csv": str(out), "rows": len(table), "ap_columns": len(table.bssids),
             "aps_heard": int(heard.any(axis=0).sum()), "mean_aps_per_row": float(heard.sum(axis=1).mean())
-            if len(table) else 0.0, "extras": list(table.extras.columns)}
+            if len(table) else 0.0, "extras": list(table.extras.columns),
+            "floors": floors.summary() if floors is not None else None}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     for src, out in jobs:
         if not src.exists():
             raise InputError(f"no such file: {src}")
-        for p in (out, _rows_path(out)):
+        for p in (out, rows_path(out)):
             if p.is_dir():
                 raise InputError(f"output is a directory: {p}")
             if p.exists() and not args.force:
@@ -76,4 +77,6 @@ def run(args: argparse.Namespace) -> int:
         for s in summary:
             print(f"{s['csv']}: {s['rows']} rows × {s['ap_columns']} AP columns ({s['aps_heard']} heard, "
                   f"{s['mean_aps_per_row']:.1f} per row) from {s['source']}")
+            if s["floors"]:
+                print(f"  floors: {describe_floors(s['floors'])}")
     return 0

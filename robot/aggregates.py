@@ -217,7 +217,8 @@ class LiveAggregates:
             return len(self._aps)
 
 
-FloorKey = tuple[int | None, str | None]  # (floor, building); (None, None) = the floor was never set
+FloorKey = tuple[int | None, str | None]  # (floor, building)
+UNSET_FLOOR: FloorKey = (None, None)  # the floor was never set
 
 
 class FloorAggregates:
@@ -236,11 +237,16 @@ class FloorAggregates:
         self._by_floor: dict[FloorKey, LiveAggregates] = {}
 
     def select(self, key: FloorKey) -> LiveAggregates:
-        """The aggregates of floor `key` (new and empty the first time)."""
+        """The aggregates of floor `key` (new and empty the first time).
+
+        The first floor set takes over what was counted before any floor was set, as the export
+        gives scans before the first floor event that event's floor.
+        """
         with self._lock:
             agg = self._by_floor.get(key)
             if agg is None:
-                agg = self._by_floor[key] = self._make()
+                unset = self._by_floor.pop(UNSET_FLOOR, None) if key != UNSET_FLOOR else None
+                agg = self._by_floor[key] = unset if unset is not None else self._make()
             return agg
 
     def reset(self, key: FloorKey) -> LiveAggregates:

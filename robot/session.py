@@ -481,8 +481,8 @@ class SurveySession:
             self.aggregates = self._floor_aggregates.select(self._floor_key())
         if self.recording:
             self._record_floor_event()
-        where = f"floor {floor}" + (f" of building {building}" if building else "")
-        self._emit("info", "floor", f"now on {where}" + (" (recorded)" if self.recording else ""))
+        where = f"{floor}" + (f", building {building}" if building else "")
+        self._emit("info", "floor", f"set to {where}" + (" (recorded)" if self.recording else ""))
         return True
 
     def _source_info(self) -> dict[str, Any]:

@@ -36,6 +36,7 @@ PALETTE_ACTIONS: tuple[tuple[str, str, str], ...] = (
     ("Train", "Train the localisation model on the CSV (key: t)", "train"),
     ("Cancel task", "Cancel the running export/train (key: esc)", "cancel_task"),
     ("Map layer", "Coverage → heatmap → samples (key: v)", "layer"),
+    ("Floor", "Set the floor (and building) the robot is on; recorded in the bag (key: f)", "floor"),
     ("Grid mode", "Ground-truth grid points (key: g)", "grid_mode"),
     ("Autopilot", "Let the robot cover the survey area by itself; any drive key takes over (key: a)",
      "autopilot"),

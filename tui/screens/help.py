@@ -30,6 +30,7 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("r", "start / stop recording (a new bag per survey)"),
         ("n", "mark an event at the current pose"),
         ("v", "map layer: coverage → heatmap → samples"),
+        ("f", "set the floor (and building) the robot is on; the map shows that floor's scans"),
         ("[ ]", "previous / next AP (its heatmap);  s  sort the AP table"),
         ("g", "ground-truth grid mode;  enter  take the grid point here"),
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),

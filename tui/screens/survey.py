@@ -73,6 +73,7 @@ class SurveyScreen(Screen[None]):
         Binding("t", "train", "Train", id="train"),
         Binding("escape", "cancel_task", "Cancel", id="cancel"),
         Binding("v", "layer", "Layer", id="layer"),
+        Binding("f", "floor", "Floor", id="floor"),
         Binding("g", "grid_mode", "Grid", id="grid", show=False),
         Binding("a", "autopilot", "Autopilot", id="autopilot", show=False),
         Binding("enter", "grid_point", "Take pt", id="grid_point"),
@@ -343,6 +344,28 @@ class SurveyScreen(Screen[None]):
     def action_mark(self) -> None:
         self.marks += 1
         self.session.mark(f"mark {self.marks}")
+
+    def action_floor(self) -> None:
+        """The floor dialog: the floor (and building) the robot is on from now on."""
+        from tui.screens.floor import FloorScreen
+
+        session = self.session
+        self.app.push_screen(FloorScreen(session.floor, session.building, recording=session.recording),
+                             self._floor_chosen)
+
+    def _floor_chosen(self, choice: tuple[int, str | None] | None) -> None:
+        if choice is None:
+            return
+        from pipeline.errors import InputError
+
+        try:
+            changed = self.session.set_floor(*choice)
+        except InputError as exc:  # the dialog validated it; a session may still refuse
+            self.note(str(exc), "warning")
+            return
+        if changed:
+            self.trail.clear()  # another floor: its own map, its own trail
+            self.refresh_view()
 
     def action_layer(self) -> None:
         self.query_one(MapPanel).cycle_layer()

@@ -11,6 +11,8 @@ from rich.table import Table
 from rich.text import Text
 from textual.widget import Widget
 
+from pipeline.text import sanitize_for_terminal
+
 _LINK_STYLE = {"ok": "green", "stale": "yellow", "connecting": "yellow", "failed": "bold red",
                "disconnected": "red"}
 
@@ -48,6 +50,22 @@ def format_link(name: str, link: Any, now_ns: int) -> Text:
     return Text.assemble(f"{name} ", (f"{state.upper()} {age}".strip(), style))
 
 
+def format_floor(stats: Any) -> Text:
+    """`2 · bldg A · 3 floors` (how many floors have scans, once there are several); `not set (f)`
+    before the operator set one."""
+    floor = getattr(stats, "floor", None)
+    if floor is None:
+        return Text("not set (f)", "dim")
+    out = Text(str(floor), "bold cyan")
+    building = getattr(stats, "building", None)
+    if building:
+        out.append(f" · bldg {sanitize_for_terminal(building)}")
+    floors = getattr(stats, "floors_surveyed", 0)
+    if floors > 1:
+        out.append(f" · {floors} floors", "dim")
+    return out
+
+
 def format_status(stats: Any, now_ns: int, *, gears: int = 3, task: str = "", grid: str = "",
                   last_bag: Path | None = None) -> Table:
     """The status panel for a `SessionStats` snapshot: labels and values in 32 columns (pure)."""
@@ -61,6 +79,7 @@ def format_status(stats: Any, now_ns: int, *, gears: int = 3, task: str = "", gr
         t.add_row(Text("idle", "reverse"), "○ not recording (r)")
     if stats.bag_path or last_bag:
         t.add_row("bag", Text(Path(stats.bag_path or last_bag).name, "dim"))
+    t.add_row("floor", format_floor(stats))
     t.add_row("scans", f"{stats.scans_total} · {stats.scan_rate_hz:.2f}/s · {stats.aps_seen} APs")
     t.add_row("RP", f"{stats.rp_per_s:.2f}/s · {stats.rp_per_m2:.1f}/m²")
     t.add_row("area", f"{stats.area_covered_m2:.1f} m² · {stats.distance_m:.1f} m")

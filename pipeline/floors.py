@@ -258,7 +258,8 @@ def describe_floors(summary: Iterable[dict[str, Any]]) -> str:
     known: `building A: floor 0: 40 rows, floor 1: 52 rows; building B: floor 0: 7 rows`."""
     groups: dict[str | None, list[str]] = {}
     for f in summary:
-        groups.setdefault(f.get("building") or None, []).append(f"floor {f['floor']}: {f['rows']} rows")
+        rows = f"{f['rows']} row" + ("" if f["rows"] == 1 else "s")
+        groups.setdefault(f.get("building") or None, []).append(f"floor {f['floor']}: {rows}")
     return "; ".join(", ".join(parts) if b is None else f"building {b}: " + ", ".join(parts)
                      for b, parts in groups.items())
 

@@ -26,7 +26,9 @@ def test_dsi_row_and_column_counts(name: str, rows: int) -> None:
     assert len(table) == rows
     # SURIMI format: AP columns "0" … "156", then LONGITUDE, LATITUDE, ALTITUDE, FLOOR, BUILDINGID.
     assert table.bssids == [str(i) for i in range(157)]
-    assert list(table.extras.columns) == ["altitude", "floor", "buildingid"]
+    assert list(table.extras.columns) == ["altitude", "floor", "building"]
+    assert table.extras["floor"].tolist() == raw["FLOOR"].astype(int).tolist()  # 1.0 → 1
+    assert table.extras["building"].tolist() == [str(int(b)) for b in raw["BUILDINGID"]]
     assert np.array_equal(table.xy[:, 0], raw["LONGITUDE"].to_numpy(float))
     assert np.array_equal(table.xy[:, 1], raw["LATITUDE"].to_numpy(float))
     ap = raw.iloc[:, :157].to_numpy(float)
@@ -57,8 +59,10 @@ def test_uji_style_columns_timestamp_and_shared_columns(tmp_path: Path) -> None:
     assert t.bssids == ["WAP001", "WAP002", "WAP003"]
     assert t.timestamp.tolist() == [1371713733.0, 1371713691.0]
     assert t.xy.tolist() == [[-7541.26, 4864921.9], [-7536.62, 4864934.2]]
-    assert list(t.extras.columns) == ["floor", "buildingid", "spaceid", "relativeposition", "userid",
+    assert list(t.extras.columns) == ["floor", "building", "spaceid", "relativeposition", "userid",
                                       "phoneid"]
+    assert t.extras["floor"].tolist() == [2, 2] and t.extras["building"].tolist() == ["1", "1"]
+    assert t.extras["spaceid"].tolist() == [106, 106]  # the other metadata as read
     assert np.array_equal(t.rssi, [[-70, np.nan, -85], [np.nan, -60, np.nan]], equal_nan=True)
     cols = shared_ap_columns(train, test)
     assert cols == ["WAP001", "WAP002", "WAP003", "WAP004"]
@@ -85,3 +89,29 @@ def test_bad_inputs_are_one_line(tmp_path: Path) -> None:
     text.write_text("WAP001,LONGITUDE,LATITUDE\nstrong,1,2\n")
     with pytest.raises(InputError, match="non-numeric"):
         read_public_csv(text)
+
+
+needs_floors = pytest.mark.skipif(not (DATA / "LIB1").is_dir() or not (DATA / "TUT5").is_dir(),
+                                  reason="shared LIB1/TUT5 datasets not present")
+
+
+@needs_floors
+@pytest.mark.parametrize(("name", "floors"), [
+    ("LIB1/Train.csv", {3: 288, 5: 288}), ("LIB1/Test.csv", {3: 1560, 5: 1560}),
+    ("TUT5/Train.csv", {0: 123, 1: 219, 2: 104}), ("TUT5/Test.csv", {0: 186, 1: 692, 2: 104}),
+])
+def test_multi_floor_sets_give_integer_floors(name: str, floors: dict[int, int]) -> None:
+    table = read_public_csv(DATA / name)
+    assert table.extras["floor"].dtype == np.int64
+    values, counts = np.unique(table.extras["floor"], return_counts=True)
+    assert dict(zip(values.tolist(), counts.tolist(), strict=True)) == floors
+    assert set(table.extras["building"]) == {"0"}  # one building, BUILDINGID 0.0
+
+
+def test_text_floor_is_one_line_naming_the_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("WAP001,LONGITUDE,LATITUDE,FLOOR,BUILDINGID\n-70,1,2,0,1\n-60,1,3,2nd,1\n-50,1,4,1.5,1\n")
+    with pytest.raises(InputError) as exc:
+        read_public_csv(bad)
+    assert str(exc.value) == (f"{bad} line 3 FLOOR: '2nd' is not a floor number "
+                              "(an integer from -99 to 999)")

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from matplotlib import image as mpimg
 
 from tests.pipeline import bagfactory as bf
+from tests.shared_data import FINGERPRINTS
 from tui.cli import main
 
 
@@ -78,21 +80,23 @@ def test_import_and_heatmap(capsys: pytest.CaptureFixture[str], tmp_path: Path) 
         "0.0000,1.0000,2.0000,-70,,", "1.0000,1.5000,2.0000,-65,-80,", "2.0000,3.0000,4.0000,,-75,"]
     assert (tmp_path / "fp_test.csv").read_text().splitlines()[1] == "0.0000,1.0000,1.0000,,-70,-60"
     extras = pd.read_csv(tmp_path / "fp.rows.csv").to_dict("list")
-    assert extras == {"floor": [0, 0, 1], "buildingid": [1, 1, 1]}
+    assert extras == {"floor": [0, 0, 1], "building": [1, 1, 1]}
+    assert "floors: building 1: floor 0: 2 rows, floor 1: 1 row" in text
 
     fp = str(tmp_path / "fp.csv")
-    code, text, err = run(capsys, "heatmap", fp, "-o", str(tmp_path / "h.png"), "--json")
+    code, text, err = run(capsys, "heatmap", fp, "-o", str(tmp_path / "h.png"), "--floor", "0", "--json")
     assert code == 0, err
     info = json.loads(text)
-    assert info["bssid"] == "WAP001" and info["samples"] == 2  # ties → the earlier column
+    assert info["bssid"] == "WAP001" and info["samples"] == 2 and info["floor"] == 0  # ties → earlier column
     assert (tmp_path / "h.png").read_bytes()[:4] == b"\x89PNG"
-    code, _, err = run(capsys, "heatmap", str(tmp_path / "fp.csv"), "-o", str(tmp_path / "h.png"))
+    code, _, err = run(capsys, "heatmap", fp, "-o", str(tmp_path / "h.png"), "--floor", "0")
     one_line_error(code, err, "heatmap", "output exists")
     code, _, err = run(capsys, "heatmap", fp, "-o", str(tmp_path / "x.png"), "--ap", "zz")
     one_line_error(code, err, "heatmap", "unknown AP 'zz'; known: WAP001, WAP002")
     code, text, err = run(capsys, "heatmap", str(tmp_path / "fp.csv"), "-o", str(tmp_path / "l.png"),
                           "--locations")
-    assert code == 0 and "3 location samples" in text
+    assert code == 0 and text.splitlines() == [f"floor 0: {tmp_path / 'l.floor0.png'}: 2 location samples",
+                                               f"floor 1: {tmp_path / 'l.floor1.png'}: 1 location samples"]
 
 
 def test_import_and_heatmap_bad_inputs(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -110,3 +114,51 @@ def test_import_and_heatmap_bad_inputs(capsys: pytest.CaptureFixture[str], tmp_p
     one_line_error(code, err, "heatmap", "no such file")
     code, _, err = run(capsys, "heatmap", str(nopos), "-o", str(tmp_path / "h.png"))
     one_line_error(code, err, "heatmap", "missing column(s) Timestamp, X_Pos, Y_Pos")
+
+
+needs_lib1 = pytest.mark.skipif(not (FINGERPRINTS / "LIB1").is_dir(),
+                                reason="shared LIB1 dataset not present")
+
+
+@needs_lib1
+def test_heatmap_per_floor_of_an_imported_two_floor_set(capsys: pytest.CaptureFixture[str],
+                                                         tmp_path: Path) -> None:
+    fp = tmp_path / "lib1.csv"
+    code, _, err = run(capsys, "import", str(FINGERPRINTS / "LIB1" / "Train.csv"), "-o", str(fp))
+    assert code == 0, err
+    table = pd.read_csv(fp)
+    floor = pd.read_csv(tmp_path / "lib1.rows.csv")["floor"]
+    code, text, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "h.png"), "--json")
+    assert code == 0, err
+    infos = json.loads(text)
+    assert [i["floor"] for i in infos] == [3, 5]
+    for info in infos:
+        png = tmp_path / f"h.floor{info['floor']}.png"
+        assert info["png"] == str(png) and mpimg.imread(png).ndim == 3
+        rows = table[floor == info["floor"]]
+        heard = rows.iloc[:, 3:].notna().sum()
+        assert info["bssid"] == str(heard.idxmax())  # that floor's most heard AP
+        assert info["samples"] == int(heard.max())
+    assert not (tmp_path / "h.png").exists()
+    # An AP heard on one floor only: the other floor says so and gets no PNG.
+    heard3 = table[floor == 3].iloc[:, 3:].notna().sum()
+    heard5 = table[floor == 5].iloc[:, 3:].notna().sum()
+    only3 = next(c for c in table.columns[3:] if heard3[c] > 0 and heard5[c] == 0)
+    code, text, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "a.png"), "--ap", only3)
+    assert code == 0, err
+    assert text.splitlines()[1] == f"floor 5: no PNG (AP {only3} was never heard on this floor)"
+    assert (tmp_path / "a.floor3.png").exists() and not (tmp_path / "a.floor5.png").exists()
+    code, _, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "h.png"), "--force")  # both again
+    assert code == 0, err
+    code, _, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "m.png"), "--map", "x.yaml")
+    one_line_error(code, err, "heatmap",
+                   "--map is one floor's map: choose the floor with --floor (the CSV's floors: 3, 5)")
+    code, _, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "f.png"), "--floor", "4")
+    one_line_error(code, err, "heatmap", "--floor 4: no rows on that floor (the CSV's floors: 3, 5)")
+    code, _, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "f.png"), "--floor", "third")
+    one_line_error(code, err, "heatmap", "--floor: 'third' is not a floor number")
+    rows_csv = tmp_path / "lib1.rows.csv"
+    rows_csv.write_text(rows_csv.read_text().replace(",3,0\n", ",three,0\n", 1))
+    code, _, err = run(capsys, "heatmap", str(fp), "-o", str(tmp_path / "g.png"))
+    one_line_error(code, err, "heatmap", "lib1.rows.csv line 2 floor: 'three' is not a floor number")
+    assert not (tmp_path / "g.png").exists() and not (tmp_path / "g.floor3.png").exists()

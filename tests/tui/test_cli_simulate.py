@@ -99,3 +99,59 @@ def test_robot_emulated_survey(tmp_path: Path, capsys) -> None:
     summary = json.loads(capsys.readouterr().out)
     assert summary["last_frame_is_stop"] and summary["scans"] >= 3 and summary["lidar_scans"] > 20
     assert summary["messages"]["/odom"] > 80 and summary["messages"]["/wifi/scan"] == summary["scans"]
+
+
+def test_simulate_floor_label_reaches_the_export(tmp_path: Path, capsys) -> None:
+    bag = tmp_path / "bag"
+    assert main(["simulate", "--duration", "4", "--out", str(bag), "--floor", "-1", "--building", "B7",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["floor"], summary["building"]) == (-1, "B7")
+    assert summary["messages"]["/survey/event"] == 3  # start, floor, stop
+    assert main(["export", str(bag), "-o", str(tmp_path / "x" / "fp.csv")]) == 0
+    text = capsys.readouterr().out
+    rows = (tmp_path / "x" / "fp.rows.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    floor_col, building_col = header.index("floor"), header.index("building")
+    assert {(r.split(",")[floor_col], r.split(",")[building_col]) for r in rows[1:]} == {("-1", "B7")}
+    assert f"floors: building B7: floor -1: {len(rows) - 1} rows" in text
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--floor", "abc"], "--floor: 'abc' is not a floor number (an integer from -99 to 999)"),
+    (["--floor", "1e9"], "--floor: '1e9' is not a floor number"),
+    (["--floor", "2.5"], "--floor: '2.5' is not a floor number"),
+    (["--building", "A"], "--building needs --floor"),
+    (["--floor", "1", "--building", "a\tb"], "--building: 'a\\tb' is not a building label"),
+])
+def test_bad_floor_options_exit_2_before_anything_runs(argv: list[str], message: str, tmp_path: Path,
+                                                       capsys) -> None:
+    out = tmp_path / "bag"
+    assert main(["simulate", "--duration", "1", "--out", str(out), *argv]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("wifi-survey simulate: error: ") and message in lines[0]
+    assert not out.exists()
+
+
+def test_config_floor_and_drive_floor_options(tmp_path: Path, capsys) -> None:
+    from tui.commands.drive import config_for
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[survey]\nfloor = 4\nbuilding = "Lib"\n')
+    base = {"config": str(cfg), "sim": True, "robot": False, "seed": None, "bag_dir": None,
+            "keyboard_only": False, "epochs": None, "colors": "auto"}
+    import argparse
+
+    def survey(**options: object) -> tuple:
+        s = config_for(argparse.Namespace(**{**base, "floor": None, "building": None, **options})).survey
+        return s.floor, s.building
+
+    assert survey() == (4, "Lib")
+    assert survey(floor="5") == (5, "Lib")  # another floor of the same building
+    assert survey(building="Annex") == (4, "Annex")
+    cfg.write_text('[survey]\nfloor = "two"\n')
+    assert main(["--config", str(cfg), "simulate", "--duration", "1", "--out", str(tmp_path / "b")]) == 2
+    assert "config [survey] floor: expected an integer" in capsys.readouterr().err
+    cfg.write_text('[survey]\nbuilding = "A"\n')
+    assert main(["--config", str(cfg), "drive"]) == 2
+    assert "config [survey] building needs config [survey] floor" in capsys.readouterr().err

@@ -10,12 +10,14 @@ import pytest
 from rich.console import Console
 from rich.text import Text
 from rosbags.rosbag2 import Reader
+from textual.widgets import Input
 
 from pipeline.fingerprints import read_csv
 from pipeline.schema import typestore
 from tests.tui.conftest import advance
 from tui.app import SurveyApp
 from tui.screens.confirm_quit import ConfirmQuitScreen
+from tui.screens.floor import FloorScreen
 from tui.screens.grid_point import GridPointScreen
 from tui.screens.help import HelpScreen
 from tui.screens.results import ResultsScreen
@@ -288,7 +290,7 @@ async def test_help_overlay(app_factory) -> None:
         await pilot.press("question_mark")
         assert isinstance(app.screen, HelpScreen)
         text = plain(app.screen.query_one("#help").query_one("Static"))
-        for words in ("E-STOP", "ctrl+r", "strafe", "export", "grid"):
+        for words in ("E-STOP", "ctrl+r", "strafe", "export", "grid", "set the floor"):
             assert words in text
         await pilot.press("escape")
         assert isinstance(app.screen, SurveyScreen)
@@ -494,12 +496,56 @@ async def test_lidar_map_replaces_the_plan(bag_dir: Path) -> None:
         await pilot.press("ctrl+q")
 
 
+async def test_floor_key_sets_the_floor_records_changes_and_maps_that_floor(app_factory) -> None:
+    app = app_factory()
+    async with app.run_test(size=(80, 24)) as pilot:
+        b = app.backend
+        screen = survey(app)
+        assert "floor not set (f)" in plain(screen.query_one("#status"))
+        await pilot.press("r")
+        bag = b.session.stats().bag_path
+        await drive_around(app, pilot, 3.0)
+        await pilot.press("f")
+        assert isinstance(app.screen, FloorScreen)
+        number = app.screen.query_one("#floor-number", Input)
+        assert number.value == "0"  # not set yet: proposes the ground floor
+        await pilot.press("up", "up", "up", "down")
+        assert number.value == "2"
+        await pilot.press("tab", *"A", "enter")
+        assert isinstance(app.screen, SurveyScreen)
+        assert (b.session.floor, b.session.building) == (2, "A")
+        await drive_around(app, pilot, 3.0)
+        on_two = b.session.stats().scans_total  # the scans before the first floor count for floor 2
+        await pilot.pause(0.2)
+        assert "floor 2 · bldg A" in plain(screen.query_one("#status"))
+        await pilot.press("f")
+        assert app.screen.query_one("#floor-building", Input).value == "A"  # kept unless changed
+        await pilot.press("ctrl+u", "minus", "1", "enter")
+        assert (b.session.floor, b.session.building) == (-1, "A")
+        await drive_around(app, pilot, 3.0)
+        await pilot.pause(0.2)
+        stats = b.session.stats()
+        assert stats.scans_total < stats.scans_all_floors == on_two + stats.scans_total
+        # The live coverage layer shows floor -1's scans only.
+        assert int(screen.build_scene(stats, None).counts.sum()) == stats.scans_total
+        assert "floor -1 · bldg A · 2 floors" in plain(screen.query_one("#status"))
+        await pilot.press("f", "ctrl+u", *"x1", "enter")  # not a floor: the dialog stays, says why
+        assert isinstance(app.screen, FloorScreen)
+        assert "'x1' is not a floor number" in plain(app.screen.query_one("#floor-message"))
+        await pilot.press("escape")
+        assert isinstance(app.screen, SurveyScreen) and b.session.floor == -1
+        await pilot.press("r")
+    events = [m for m in bag_messages(bag)["/survey/event"] if m.kind == "floor"]
+    assert [(e.label, json.loads(e.data)) for e in events] == [
+        ("2", {"floor": 2, "building": "A"}), ("-1", {"floor": -1, "building": "A"})]
+
+
 async def test_command_palette_lists_survey_actions(app_factory) -> None:
     app = app_factory()
     async with app.run_test(size=SIZE) as pilot:
         screen = survey(app)
         titles = [c.title for c in app.get_system_commands(screen)]
-        assert "E-STOP" in titles and "Record: start / stop" in titles
+        assert "E-STOP" in titles and "Record: start / stop" in titles and "Floor" in titles
         assert "Export" not in titles  # nothing to export yet
         await pilot.press("ctrl+p")
         await pilot.pause(0.1)

@@ -25,15 +25,19 @@ def _app(name: str):
     return make_app(backend=backend, options=app_options())
 
 
-async def _survey(pilot, seconds: float = 24.0) -> None:
-    """Record while driving a fixed pattern, then stop recording (no live bag size on screen)."""
-    app = pilot.app
-    b = app.backend
-    await pilot.press("r")
+def _drive(pilot, seconds: float) -> None:
+    """Drive a fixed pattern for `seconds` of simulated time."""
+    b = pilot.app.backend
     pattern = "i" * 10 + "j" * 3 + "i" * 6 + "J" * 4 + "l" * 3
     for n in range(int(seconds / 0.2)):
         b.keyboard.press(pattern[n % len(pattern)], b.clock.now_ns())
         advance(b, 0.2)
+
+
+async def _survey(pilot, seconds: float = 24.0) -> None:
+    """Record while driving a fixed pattern, then stop recording (no live bag size on screen)."""
+    await pilot.press("r")
+    _drive(pilot, seconds)
     await pilot.press("r")
     await pilot.pause(0.3)
 
@@ -74,3 +78,28 @@ def test_snapshot_estop_banner(snap_compare) -> None:
 def test_snapshot_help(snap_compare) -> None:
     app = _app("help")
     assert snap_compare(app, terminal_size=(80, 24), press=["question_mark"])
+
+
+def test_snapshot_floor_dialog(snap_compare) -> None:
+    app = _app("floor")
+
+    async def run_before(pilot) -> None:
+        await _survey(pilot, 4.0)
+        await pilot.press("f", "up", "up", "tab", *"B2")
+        await pilot.pause(0.3)
+
+    assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)
+
+
+def test_snapshot_floor_set_two_floors(snap_compare) -> None:
+    app = _app("floors")
+
+    async def run_before(pilot) -> None:
+        await pilot.press("f", "up", "enter", "r")  # floor 1 from the start of the recording
+        _drive(pilot, 12.0)
+        await pilot.press("f", "up", "enter")  # floor 2: the map shows its scans only
+        _drive(pilot, 6.0)
+        await pilot.press("r")
+        await pilot.pause(0.3)
+
+    assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)

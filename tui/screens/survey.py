@@ -73,7 +73,7 @@ class SurveyScreen(Screen[None]):
         Binding("t", "train", "Train", id="train"),
         Binding("escape", "cancel_task", "Cancel", id="cancel"),
         Binding("v", "layer", "Layer", id="layer"),
-        Binding("f", "floor", "Floor", id="floor"),
+        Binding("f", "floor", "Floor", id="floor", show=False),  # the status row names the key
         Binding("g", "grid_mode", "Grid", id="grid", show=False),
         Binding("a", "autopilot", "Autopilot", id="autopilot", show=False),
         Binding("enter", "grid_point", "Take pt", id="grid_point"),

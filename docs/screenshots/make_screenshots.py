@@ -84,6 +84,7 @@ def main() -> int:
             ("estop-80x24", ["space"]),
             ("grid-mode-80x24", ["ctrl+r", "g", "enter"]),
             ("grid-progress-80x24", ["enter", "ADVANCE:2.2"]),
+            ("floor-80x24", ["ADVANCE:3", "g", "f", "up", "up", "tab", "L", "i", "b"]),
         ]))
     return 0
 

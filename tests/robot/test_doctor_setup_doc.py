@@ -40,7 +40,8 @@ def test_every_documented_line_has_an_explanation() -> None:
 
 def test_documented_defaults_match_the_code() -> None:
     data = tomllib.loads(full_config_block())
-    changed = {("robot", "backend"), ("wifi", "backend"), ("lidar", "backend")}  # marked in the doc
+    # marked in the doc (floor: TOML has no "not set", the default None is leaving the line out)
+    changed = {("robot", "backend"), ("wifi", "backend"), ("lidar", "backend"), ("survey", "floor")}
     defaults = Config()
     for section, values in data.items():
         for key, value in values.items():

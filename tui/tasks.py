@@ -249,6 +249,10 @@ def run_export(bag: Path, config: Config, *, out_dir: Path | None = None, method
             "alignment_method", "pose_source", "path_length_m", "scans_dropped", "ground_truth")
     info = {k: result.survey.get(k) for k in keep if k in result.survey}
     info["rows"] = len(result.table)
+    if result.survey.get("floors"):
+        from pipeline.floors import describe_floors
+
+        info["floors"] = describe_floors(result.survey["floors"])
     paths = {"bag": Path(bag), **{k: Path(v) for k, v in result.paths.items()}}
     return TaskResult(info, paths)
 

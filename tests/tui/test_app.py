@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from rich.console import Console
 from rich.text import Text
@@ -496,7 +497,7 @@ async def test_lidar_map_replaces_the_plan(bag_dir: Path) -> None:
         await pilot.press("ctrl+q")
 
 
-async def test_floor_key_sets_the_floor_records_changes_and_maps_that_floor(app_factory) -> None:
+async def test_floor_key_sets_records_and_maps_the_floor(app_factory, tmp_path: Path) -> None:
     app = app_factory()
     async with app.run_test(size=(80, 24)) as pilot:
         b = app.backend
@@ -538,6 +539,14 @@ async def test_floor_key_sets_the_floor_records_changes_and_maps_that_floor(app_
     events = [m for m in bag_messages(bag)["/survey/event"] if m.kind == "floor"]
     assert [(e.label, json.loads(e.data)) for e in events] == [
         ("2", {"floor": 2, "building": "A"}), ("-1", {"floor": -1, "building": "A"})]
+    # What `e` exports (run here in-process): both floors, the results view's "floors" line.
+    from tui.tasks import run_export
+
+    result = run_export(bag, app.backend.config, out_dir=tmp_path)
+    floors = pd.read_csv(result.paths["rows"])["floor"].tolist()
+    n2, n1 = floors.count(2), floors.count(-1)
+    assert n2 + n1 == len(floors) and n2 >= on_two - 1 and n1 >= 2  # (the first scan may lack a pose)
+    assert result.info["floors"] == f"building A: floor 2: {n2} rows, floor -1: {n1} rows"
 
 
 async def test_command_palette_lists_survey_actions(app_factory) -> None:

@@ -38,6 +38,12 @@ FLOOR_COLUMN, BUILDING_COLUMN = "floor", "building"
 _INTEGER_TEXT = re.compile(r"^[+-]?\d+(\.0*)?$")
 
 
+def _shown(value: Any) -> str:
+    """A bad value as an error line quotes it: repr (control characters escaped), at most 40 characters."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:39] + "…"
+
+
 def _floor_rule() -> str:
     return f"an integer from {MIN_FLOOR} to {MAX_FLOOR}"
 
@@ -63,7 +69,7 @@ def floor_values(values: Sequence[Any], where: Callable[[int], str]) -> np.ndarr
             | (numbers < MIN_FLOOR) | (numbers > MAX_FLOOR)
     if bad.any():
         i = int(np.argmax(bad))
-        shown = "empty" if pd.isna(raw[i]) or raw[i] == "" else repr(raw[i])
+        shown = "empty" if pd.isna(raw[i]) or raw[i] == "" else _shown(raw[i])
         raise InputError(f"{where(i)}: {shown} is not a floor number ({_floor_rule()})")
     return numbers.astype(np.int64)
 
@@ -99,7 +105,7 @@ def building_values(values: Sequence[Any], where: Callable[[int], str], *,
             out[i] = ""
             continue
         if not label or len(label) > MAX_BUILDING_LEN or not label.isprintable():
-            shown = "empty" if not label else repr(v)
+            shown = "empty" if not label else _shown(v)
             raise InputError(f"{where(i)}: {shown} is not a building label "
                              f"(1 to {MAX_BUILDING_LEN} printable characters)")
         out[i] = label

@@ -34,6 +34,7 @@ def test_floor_numbers_from_ints_floats_and_text() -> None:
 @pytest.mark.parametrize(("value", "shown"), [
     ("abc", "'abc'"), ("2.5", "'2.5'"), ("", "empty"), (float("nan"), "empty"), ("1e9", "'1e9'"),
     (1000, "1000"), (-100, "-100"), (True, "True"), ("inf", "'inf'"), (None, "empty"),
+    ("9" * 60, "'" + "9" * 38 + "…"),
 ])
 def test_bad_floor_is_one_line_naming_the_place(value: object, shown: str) -> None:
     with pytest.raises(InputError) as exc:

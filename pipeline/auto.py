@@ -38,9 +38,9 @@ from pipeline.errors import InputError
 from pipeline.estimators import BlendPart, Part
 from pipeline.features import FeatureSpec, fit_spec, match_columns, transform, with_norm
 from pipeline.fingerprints import FingerprintTable
+from pipeline.floors import Places, places_of
 from pipeline.knn import METRICS, KNNRegressor, vote, weighted_mean
 from pipeline.modeldir import CANDIDATES_META, Localizer
-from pipeline.places import Places, places_of
 from pipeline.splits import group_labels, grouped_folds
 from pipeline.train import (
     EpochCallback,

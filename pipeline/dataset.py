@@ -2,8 +2,8 @@
 
 The CSV is exactly `Timestamp,X_Pos,Y_Pos,<BSSIDs>` (`pipeline.fingerprints`); the per-row extras
 — floor, building, session, true position in simulation, alignment residuals — live in
-`<stem>.rows.csv` beside it (written by `export` and `import`), one row per CSV row. They are
-read into `FingerprintTable.extras`.
+`<stem>.rows.csv` beside it (`pipeline.fingerprints.rows_path`, written by `export` and
+`import`), one row per CSV row. They are read into `FingerprintTable.extras`.
 """
 
 from __future__ import annotations
@@ -13,14 +13,8 @@ from pathlib import Path
 import pandas as pd
 
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, read_csv
-from pipeline.places import places_of
-
-
-def rows_sidecar_path(csv_path: str | Path) -> Path:
-    """Where the per-row extras of a CSV live: ``<dir>/<stem>.rows.csv``."""
-    p = Path(csv_path)
-    return p.with_name(p.stem + ".rows.csv")
+from pipeline.fingerprints import FingerprintTable, read_csv, rows_path
+from pipeline.floors import BUILDING_COLUMN, FLOOR_COLUMN, places_of
 
 
 def read_rows_sidecar(csv_path: str | Path, n_rows: int) -> pd.DataFrame:
@@ -29,11 +23,12 @@ def read_rows_sidecar(csv_path: str | Path, n_rows: int) -> pd.DataFrame:
     Raises:
         InputError: an unreadable sidecar or one whose row count differs from the CSV's.
     """
-    path = rows_sidecar_path(csv_path)
+    path = rows_path(csv_path)
     if not path.is_file():
         return pd.DataFrame()
     try:
-        frame = pd.read_csv(path)
+        # floor/building as text: the labels are parsed (and named when bad) by pipeline.floors
+        frame = pd.read_csv(path, dtype={FLOOR_COLUMN: str, BUILDING_COLUMN: str})
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: unreadable sidecar ({str(exc).splitlines()[0]})") from None
     if len(frame) != n_rows:
@@ -53,5 +48,5 @@ def read_dataset(csv_path: str | Path) -> FingerprintTable:
         table = FingerprintTable(
             table.timestamp, table.xy, table.bssids, table.rssi, extras.reset_index(drop=True)
         )
-        places_of(table, source=str(rows_sidecar_path(csv_path)))  # fail early, naming the file
+        places_of(table, source=str(rows_path(csv_path)))  # fail early, naming the file
     return table

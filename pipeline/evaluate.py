@@ -20,9 +20,9 @@ from pipeline.dataset import read_rows_sidecar
 from pipeline.errors import InputError
 from pipeline.features import ApMatch
 from pipeline.fingerprints import FingerprintTable
+from pipeline.floors import Places, places_of
 from pipeline.metrics import Metrics, PlaceMetrics, compute_metrics, euclidean_errors, place_metrics
 from pipeline.modeldir import Localizer, Prediction
-from pipeline.places import Places, places_of
 from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, Split, make_split
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 

@@ -1,4 +1,5 @@
-"""Floors and buildings of fingerprint rows: what the rows sidecar carries and how it gets there.
+"""Floors and buildings of fingerprint rows: what the rows sidecar carries, how it gets there, and
+what models see of them (`Places`, `places_of`).
 
 The paper-format CSV stays `Timestamp,X_Pos,Y_Pos,<BSSIDs>`; the level and building a reference
 point was taken on live in its rows sidecar (`NAME.rows.csv`, `pipeline.fingerprints.rows_path`):
@@ -239,24 +240,92 @@ def read_row_floors(csv_path: str | Path, n_rows: int) -> RowFloors | None:
         InputError: the sidecar's row count differs from the CSV's, or a floor/building value is
             bad (the line is named).
     """
-    path = rows_path(csv_path)
-    if not path.is_file():
-        return None
-    try:
-        header = pd.read_csv(path, nrows=0).columns
-        if FLOOR_COLUMN not in header:
-            return None
-        wanted = [c for c in (FLOOR_COLUMN, BUILDING_COLUMN) if c in header]
-        frame = pd.read_csv(path, usecols=wanted, dtype=str, keep_default_na=False)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
-    if len(frame) != n_rows:
-        raise InputError(f"{path}: {len(frame)} rows, but its CSV has {n_rows}")
+    from pipeline.dataset import read_rows_sidecar
 
+    frame = read_rows_sidecar(csv_path, n_rows)
+    if FLOOR_COLUMN not in frame.columns:
+        return None
+    path = rows_path(csv_path)
     floor = floor_values(frame[FLOOR_COLUMN].tolist(), lambda i: f"{path} line {i + 2} floor")
     building = (building_values(frame[BUILDING_COLUMN].tolist(), lambda i: f"{path} line {i + 2} building")
                 if BUILDING_COLUMN in frame else None)
     return RowFloors(floor, building)
+
+
+# ------------------------------------------------------------------ what models see
+# Public datasets name the columns FLOOR/FloorID/BUILDINGID/BuildingID (any case).
+FLOOR_ALIASES = ("floor", "floorid", "floor_id", "level")
+BUILDING_ALIASES = ("building", "buildingid", "building_id")
+
+
+@dataclass(frozen=True)
+class Places:
+    """Per-row floor (int64) and building (str) labels; None where the data has none."""
+
+    floor: np.ndarray | None = None
+    building: np.ndarray | None = None
+
+    @property
+    def known(self) -> bool:
+        return self.floor is not None or self.building is not None
+
+    @property
+    def n_floors(self) -> int:
+        return 0 if self.floor is None else len(np.unique(self.floor))
+
+    @property
+    def n_buildings(self) -> int:
+        return 0 if self.building is None else len(np.unique(self.building))
+
+    def keys(self, n: int) -> np.ndarray:
+        """(n,) int label of each row's (building, floor) pair (all 0 when unknown)."""
+        cols = []
+        if self.building is not None:
+            cols.append(np.unique(self.building, return_inverse=True)[1].reshape(-1))
+        if self.floor is not None:
+            cols.append(np.asarray(self.floor).reshape(-1))
+        if not cols:
+            return np.zeros(n, np.int64)
+        _, labels = np.unique(np.column_stack(cols), axis=0, return_inverse=True)
+        return labels.reshape(-1).astype(np.int64)
+
+    def summary(self) -> dict[str, list]:
+        """The floors and buildings seen (model.json `places_seen`)."""
+        return {
+            "floors": [] if self.floor is None else sorted({int(f) for f in self.floor}),
+            "buildings": [] if self.building is None else sorted({str(b) for b in self.building}),
+        }
+
+    def subset(self, rows: np.ndarray) -> Places:
+        return Places(
+            None if self.floor is None else self.floor[rows],
+            None if self.building is None else self.building[rows],
+        )
+
+
+def _column(extras: pd.DataFrame, aliases: tuple[str, ...]) -> str | None:
+    lower = {str(c).strip().lower(): c for c in extras.columns}
+    return next((lower[a] for a in aliases if a in lower), None)
+
+
+def places_of(table: Any, source: str = "rows sidecar") -> Places:
+    """The floors and buildings of a `FingerprintTable` (from its `extras`, the sidecar columns).
+
+    Raises:
+        InputError: a floor that is not an integer level or a bad building label (row named).
+    """
+    extras = table.extras
+    if not len(extras.columns):
+        return Places()
+    floor = building = None
+    fcol = _column(extras, FLOOR_ALIASES)
+    if fcol is not None:
+        floor = floor_values(extras[fcol].tolist(), lambda i: f"{source} row {i + 1} column {fcol!r}")
+    bcol = _column(extras, BUILDING_ALIASES)
+    if bcol is not None:
+        building = building_values(extras[bcol].tolist(), lambda i: f"{source} row {i + 1} column {bcol!r}",
+                                   allow_empty=False)
+    return Places(floor, building)
 
 
 def describe_floors(summary: Iterable[dict[str, Any]]) -> str:

@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pipeline.errors import InputError
+from pipeline.floors import floor_file_name
 from pipeline.grid import GridSpec, cell_mean
 from pipeline.metrics import error_cdf
 
@@ -156,7 +157,6 @@ def plot_predictions_by_floor(labels: np.ndarray, predictions: np.ndarray, floor
     out = []
     for f in np.unique(floor):
         rows = floor == f
-        out.append(plot_predictions(labels[rows], predictions[rows],
-                                    path.with_name(f"{path.stem}.floor{f}.png"),
+        out.append(plot_predictions(labels[rows], predictions[rows], floor_file_name(path, int(f)),
                                     title=f"Predicted vs reference positions, floor {f}"))
     return out

@@ -45,10 +45,10 @@ from pipeline.errors import InputError
 from pipeline.estimators import DNNPart, KNNPart, Part, PerPlacePart, PlaceModel
 from pipeline.features import PAPER_FILL_DBM, FeatureSpec, fit_spec, match_columns, transform, with_norm
 from pipeline.fingerprints import FingerprintTable
+from pipeline.floors import Places, places_of
 from pipeline.knn import METRICS, KNNRegressor
 from pipeline.model import PAPER_HIDDEN, PaperDNN
 from pipeline.modeldir import Localizer
-from pipeline.places import Places, places_of
 from pipeline.splits import DEFAULT_BLOCK_M, Split, group_split, location_labels, make_split
 
 MODELS = ("auto", "dnn", "knn", "wknn")

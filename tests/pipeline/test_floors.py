@@ -114,7 +114,7 @@ def test_sidecar_reader(tmp_path: Path) -> None:
     assert isinstance(rows, RowFloors)
     assert rows.floor.tolist() == [3, 3, -1] and rows.building is not None
     assert rows.building.tolist() == ["0", "", "B"]
-    with pytest.raises(InputError, match=r"fp.rows.csv: 3 rows, but its CSV has 4"):
+    with pytest.raises(InputError, match=r"fp.rows.csv: 3 rows but the CSV has 4"):
         read_row_floors(csv, 4)
     side.write_text("Timestamp,floor\n0,3\n1,two\n2,1\n")
     with pytest.raises(InputError, match=r"fp.rows.csv line 3 floor: 'two' is not a floor number"):

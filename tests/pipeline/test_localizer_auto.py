@@ -13,10 +13,10 @@ from pipeline.auto import TURNOVER_APS, turnover
 from pipeline.errors import InputError
 from pipeline.evaluate import evaluate, holdout_experiment
 from pipeline.fingerprints import FingerprintTable
+from pipeline.floors import places_of
 from pipeline.knn import KNNRegressor, vote
 from pipeline.metrics import competition_errors, place_metrics
 from pipeline.modeldir import CANDIDATES_CSV, load, save
-from pipeline.places import places_of
 from pipeline.splits import grouped_folds, location_labels, make_split
 from pipeline.train import TrainConfig, train_localizer
 from tests.pipeline.test_model_synth import synthetic_table
@@ -30,7 +30,8 @@ def repeated_scans(n_points: int = 30, scans: int = 20, seed: int = 0) -> Finger
     base = synthetic_table(n_points, 12, seed=seed, noise_db=0.0)
     rows = np.repeat(np.arange(n_points), scans)
     rssi = base.rssi[rows] + rng.normal(0, 2.0, (len(rows), 12))
-    return FingerprintTable(np.arange(len(rows), dtype=float), base.xy[rows].copy(), base.bssids, np.round(rssi))
+    stamps = np.arange(len(rows), dtype=float)
+    return FingerprintTable(stamps, base.xy[rows].copy(), base.bssids, np.round(rssi))
 
 
 def two_buildings(n: int = 160, seed: int = 1) -> FingerprintTable:
@@ -46,7 +47,7 @@ def two_buildings(n: int = 160, seed: int = 1) -> FingerprintTable:
             other = 12 * b + 6 * (1 - floor)  # the other floor's APs, 15 dB weaker through the slab
             rssi[:, other:other + 6] = t.rssi - 15 + rng.normal(0, 2, t.rssi.shape)
             extras = pd.DataFrame({"floor": floor, "building": f"B{b}"}, index=range(len(t)))
-            parts.append((t.xy + [ox, oy], rssi, extras))
+            parts.append((t.xy + np.array([ox, oy]), rssi, extras))
     xy = np.vstack([p[0] for p in parts])
     rssi = np.vstack([p[1] for p in parts])
     rssi[rssi < -92] = np.nan
@@ -124,7 +125,7 @@ def test_turnover_removes_whole_aps_and_some_detections() -> None:
 def test_floor_labels_must_be_integers() -> None:
     t = synthetic_table(20, 4, seed=2)
     t.extras = pd.DataFrame({"floor": ["1"] * 10 + ["ground"] + ["2"] * 9})
-    with pytest.raises(InputError, match=r"row 11: floor 'ground' is not an integer"):
+    with pytest.raises(InputError, match=r"row 11 column 'floor': 'ground' is not a floor number"):
         places_of(t)
     t.extras = pd.DataFrame({"FLOOR": [1.0] * 20, "BUILDINGID": [0] * 19 + [1.0]})
     p = places_of(t)

@@ -62,10 +62,14 @@ DNN_ENSEMBLE = 5  # members of the final ensemble (the folds train ENSEMBLE_CV o
 ENSEMBLE_CV = 3
 DNN_VARIANTS: dict[str, dict[str, Any]] = {
     "dnn (paper)": {},
+    "dnn ensemble": {"patience": 10, "ensemble": ENSEMBLE_CV},
     "dnn ensemble, AP dropout 0.2": {"ap_dropout": 0.2, "patience": 20, "ensemble": ENSEMBLE_CV},
 }
+# Large surveys: the auto DNNs use bigger mini-batches (the paper's 32 is for `--model dnn`), so a
+# 20,000-row survey trains in minutes on the robot's CPU.
+LARGE_BATCH_ROWS, LARGE_BATCH = 4000, 128
 BLEND_WEIGHTS = tuple(round(w, 1) for w in np.arange(0.1, 1.0, 0.1))
-MAX_CV_ROWS = 6000
+MAX_CV_ROWS = 4000
 # AP turnover between a survey and later scans (APs replaced, moved, switched off; scans that miss
 # an AP): the validation scans are scored as recorded and with TURNOVER_APS of the APs removed and
 # TURNOVER_MISSES of the remaining detections dropped. A model that leans on a few APs looks good
@@ -468,6 +472,7 @@ def _refit(
         patience=best.params["patience"],
         ensemble=members,
         fixed_epochs=max(epochs, 1),
+        batch_size=LARGE_BATCH if len(table) > LARGE_BATCH_ROWS else config.batch_size,
     )
     return per_building(
         lambda r: fit_dnn_part(base, rssi[r], xy[r], cfg, on_epoch_end=on_epoch_end, cancel=cancel).part,

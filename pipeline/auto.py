@@ -249,10 +249,12 @@ def _knn_candidates(
                                 )
                 if multi:  # the place vote uses every building's rows (it must find the building)
                     knn = KNNRegressor(k=max(PLACE_KS), metric=metric).fit(feats[tr], xy[tr])
-                    idx, dist = knn.neighbours(feats[va], max(PLACE_KS))
-                    for ki, k in enumerate(PLACE_KS):
-                        for wi in (0, 1):
-                            hits[ki, wi] += _place_hits(places, tr, va, idx[:, :k], dist[:, :k], bool(wi))
+                    for queries in (feats, feats_shifted):  # half the score each, like the regressors'
+                        idx, dist = knn.neighbours(queries[va], max(PLACE_KS))
+                        for ki, k in enumerate(PLACE_KS):
+                            for wi in (0, 1):
+                                hits[ki, wi] += 0.5 * _place_hits(places, tr, va, idx[:, :k], dist[:, :k],
+                                                                  bool(wi))
             err = np.hypot(oof[..., 0] - xy[:, 0], oof[..., 1] - xy[:, 1]).mean(axis=-1).mean(axis=0)
             seconds = time.perf_counter() - t0
             ki, wi = np.unravel_index(int(np.argmin(err)), err.shape)
@@ -292,7 +294,8 @@ def _knn_candidates(
             work.step(f"cross-validating KNN {NORM_NAMES[norm]}/{metric}")
     place = None
     if place_scores:
-        score, params = max(place_scores, key=lambda t: t[0])  # first of the ties: the order above
+        # ties (common: floors are easy) go to the larger k, then weighted: the steadier vote
+        score, params = max(place_scores, key=lambda t: (round(t[0], 6), t[1]["k"], t[1]["weighted"]))
         place = {**params, "cv_hit_rate": round(float(score), 5)}
     return best, place
 

@@ -320,10 +320,10 @@ def places_of(table: Any, source: str = "rows sidecar") -> Places:
     floor = building = None
     fcol = _column(extras, FLOOR_ALIASES)
     if fcol is not None:
-        floor = floor_values(extras[fcol].tolist(), lambda i: f"{source} row {i + 1} column {fcol!r}")
+        floor = floor_values(extras[fcol].tolist(), lambda i: f"{source} line {i + 2} {fcol}")
     bcol = _column(extras, BUILDING_ALIASES)
     if bcol is not None:
-        building = building_values(extras[bcol].tolist(), lambda i: f"{source} row {i + 1} column {bcol!r}",
+        building = building_values(extras[bcol].tolist(), lambda i: f"{source} line {i + 2} {bcol}",
                                    allow_empty=False)
     return Places(floor, building)
 

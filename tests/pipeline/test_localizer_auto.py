@@ -125,7 +125,7 @@ def test_turnover_removes_whole_aps_and_some_detections() -> None:
 def test_floor_labels_must_be_integers() -> None:
     t = synthetic_table(20, 4, seed=2)
     t.extras = pd.DataFrame({"floor": ["1"] * 10 + ["ground"] + ["2"] * 9})
-    with pytest.raises(InputError, match=r"row 11 column 'floor': 'ground' is not a floor number"):
+    with pytest.raises(InputError, match=r"line 12 floor: 'ground' is not a floor number"):
         places_of(t)
     t.extras = pd.DataFrame({"FLOOR": [1.0] * 20, "BUILDINGID": [0] * 19 + [1.0]})
     p = places_of(t)

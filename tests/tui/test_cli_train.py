@@ -96,3 +96,45 @@ def test_evaluate_record_and_human_output(tmp_path, csv, capsys) -> None:
     assert meta["kind"] == "wknn" and meta["version"] == 2
     assert meta["metrics"]["survey.csv"]["vs_labels"]["n"] == 160
     assert "holdout" in meta["metrics"] and meta["source_csv"].endswith("survey.csv")
+
+
+def test_train_never_overwrites_and_reports_seed_spread(tmp_path, csv, capsys) -> None:
+    out = tmp_path / "m"
+    assert main(["train", str(csv), "-o", str(out), "--model", "dnn", "--epochs", "3", "--seeds", "3",
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    spread = result["seeds"]["mean"]
+    assert result["seeds"]["n"] == 3 and len(spread["values"]) == 3 and spread["std"] > 0
+    assert spread["mean"] == pytest.approx(np.mean(spread["values"]))
+    before = (out / "model.json").read_bytes()
+    assert main(["train", str(csv), "-o", str(out), "--model", "knn"]) == 2
+    assert "exists" in one_error_line(capsys) and (out / "model.json").read_bytes() == before
+    assert main(["train", str(csv), "-o", str(csv), "--model", "knn", "--force"]) == 2
+    assert "input" in one_error_line(capsys)
+    assert main(["train", str(csv), "-o", str(out), "--model", "knn", "--force"]) == 0
+    assert "knn model" in capsys.readouterr().out
+
+
+def test_floors_in_the_sidecar_are_learned_and_checked(tmp_path, capsys) -> None:
+    from tests.pipeline.test_localizer_auto import two_buildings
+
+    table = two_buildings()
+    path = write_csv(table, tmp_path / "campus.csv")
+    table.extras.to_csv(tmp_path / "campus.rows.csv", index=False)
+    assert main(["train", str(path), "-o", str(tmp_path / "m"), "--model", "wknn", "-k", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "floor hit rate" in out and "building hit rate" in out and "competition error" in out
+    assert main(["evaluate", str(tmp_path / "m"), str(path), "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert ev["places"]["floor_hit_rate"] > 0.95 and ev["places"]["building_hit_rate"] == 1.0
+    bad = table.extras.copy()
+    bad["floor"] = bad["floor"].astype(object)
+    bad.loc[5, "floor"] = "first"
+    bad.to_csv(tmp_path / "campus.rows.csv", index=False)
+    assert main(["evaluate", str(tmp_path / "m"), str(path)]) == 2
+    assert "campus.rows.csv line 7 floor: 'first' is not a floor number" in one_error_line(capsys)
+    other = table.extras.copy()
+    other["building"] = "Z"
+    other.to_csv(tmp_path / "campus.rows.csv", index=False)
+    assert main(["evaluate", str(tmp_path / "m"), str(path)]) == 2
+    assert "another building" in one_error_line(capsys)

@@ -200,7 +200,8 @@ def candidate_lines(report: dict[str, Any], limit: int = CANDIDATE_LINES) -> lis
     return out
 
 
-def print_report(report: dict[str, Any], out: Any = sys.stdout) -> None:
+def print_report(report: dict[str, Any], out: Any = None) -> None:
+    out = out if out is not None else sys.stdout
     print(f"{report['model']} model → {report['model_dir']} ({split_line(report['split'])})", file=out)
     if "chosen" in report:
         print(f"  chosen: {report['chosen']}", file=out)

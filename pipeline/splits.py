@@ -32,6 +32,10 @@ DEFAULT_BLOCK_M = 1.0
 LOCATION_ROUND_M = 0.01
 
 
+class OneGroupError(InputError):
+    """Every row is in one group (block, location, session): nothing can be held out."""
+
+
 @dataclass(frozen=True)
 class Split:
     """Row indices of a split (sorted, disjoint). `groups` labels the spatial block of each row."""
@@ -135,7 +139,8 @@ def group_split(kind: str, labels: np.ndarray, test_fraction: float, seed: int, 
     if test_fraction == 0:
         return Split(kind, np.arange(n), np.zeros(0, np.int64), labels)
     if len(groups) < 2:
-        raise InputError(f"all {n} rows fall in one {what}: cannot hold out a {what} (try another --split)")
+        raise OneGroupError(f"all {n} rows fall in one {what}: cannot hold out a {what} "
+                            "(try another --split)")
     rng = np.random.default_rng(seed)
     counts = np.bincount(labels)
     target = n * test_fraction

@@ -23,7 +23,7 @@ from pipeline.auto import SELECTION_META, fit_selected
 from pipeline.evaluate import Experiment, holdout_experiment
 from pipeline.fingerprints import FingerprintTable
 from pipeline.modeldir import Localizer
-from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT
+from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OneGroupError
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 
 
@@ -52,6 +52,7 @@ def run_training(
 ) -> TrainRun:
     """Split → train → score (× seeds) → refit on all rows; see the module docstring."""
     experiments: list[Experiment] = []
+    skipped = ""
     for i in range(seeds):
         cfg = dataclasses.replace(config, seed=config.seed + i)
 
@@ -59,25 +60,21 @@ def run_training(
             if progress is not None:
                 progress(f"seed {i + 1}/{seeds}: {text}" if seeds > 1 else text, (i + frac) / (seeds + refit))
 
-        experiments.append(
-            holdout_experiment(
-                table,
-                cfg,
-                split_kind,
-                test_fraction=test_fraction,
-                block_m=block_m,
-                split_seed=config.seed,
-                truth=truth,
-                on_epoch_end=on_epoch_end,
-                cancel=cancel,
-                progress=stage,
-            )
-        )
+        run = {"split_seed": config.seed, "truth": truth, "on_epoch_end": on_epoch_end, "cancel": cancel,
+               "progress": stage, "block_m": block_m}
+        try:
+            exp = holdout_experiment(table, cfg, split_kind, test_fraction=test_fraction, **run)
+        except OneGroupError as exc:  # a survey of one spot: train on all of it, say why nothing is scored
+            skipped = str(exc)
+            exp = holdout_experiment(table, cfg, split_kind, test_fraction=0.0, **run)
+        experiments.append(exp)
         if cancel is not None and cancel.is_set():
             break
     first = experiments[0]
     loc = first.localizer
     report: dict[str, Any] = {"model": loc.kind, "split": first.split.describe()}
+    if skipped:
+        report["holdout_skipped"] = skipped
     if first.evaluation is not None:
         report["holdout"] = first.evaluation.to_dict()
     if "selection" in loc.meta:

@@ -213,6 +213,8 @@ def print_report(report: dict[str, Any], out: Any = None) -> None:
             f"{report['train_seconds']:.1f} s",
             file=out,
         )
+    if "holdout_skipped" in report:
+        print(f"  no held-out score: {report['holdout_skipped']}", file=out)
     if "holdout" in report:
         print("  held-out rows (never seen by training or selection):", file=out)
         for line in metrics_lines(report["holdout"]):

@@ -79,7 +79,7 @@ LABELS = {
     "rp_per_m2": "RP per m²", "rp_per_s": "RP per s", "alignment_method": "alignment",
     "pose_source": "pose source", "path_length_m": "path length (m)", "scans_dropped": "scans dropped",
     "ground_truth": "label error vs truth (m)", "model": "model", "split": "split", "chosen": "chosen model",
-    "epochs_run": "epochs run",
+    "epochs_run": "epochs run", "holdout_skipped": "no held-out score",
     "best_epoch": "best epoch", "stop_reason": "stopped by", "train_seconds": "training time (s)",
     "model_dir": None, "name": None,
 }

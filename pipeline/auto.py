@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import itertools
 import threading
 import time
 from collections.abc import Iterator
@@ -35,12 +36,13 @@ import numpy as np
 import pandas as pd
 
 from pipeline.errors import InputError
-from pipeline.estimators import BlendPart, Part
+from pipeline.estimators import BlendPart, GPPart, Part, place_key
 from pipeline.features import FeatureSpec, fit_spec, match_columns, transform, with_norm
 from pipeline.fingerprints import FingerprintTable
 from pipeline.floors import Places, places_of
 from pipeline.knn import METRICS, KNNRegressor, vote, weighted_mean
 from pipeline.modeldir import CANDIDATES_META, Localizer
+from pipeline.radiomap import GPRadioMap, posterior_mean
 from pipeline.splits import group_labels, grouped_folds
 from pipeline.train import (
     EpochCallback,
@@ -68,7 +70,12 @@ DNN_VARIANTS: dict[str, dict[str, Any]] = {
 # Large surveys: the auto DNNs use bigger mini-batches (the paper's 32 is for `--model dnn`), so a
 # 20,000-row survey trains in minutes on the robot's CPU.
 LARGE_BATCH_ROWS, LARGE_BATCH = 4000, 128
-BLEND_WEIGHTS = tuple(round(w, 1) for w in np.arange(0.1, 1.0, 0.1))
+BLEND_STEP = 0.1  # blend weights: every point of the simplex on this grid
+GP_ELLS = (1.5, 3.0, 6.0)  # radio-map kernel length scales (m)
+GP_LAMS = (0.3, 1.0)  # noise-to-signal ratios
+GP_TEMPERATURES = (1.0, 3.0, 10.0)
+GP_NORM = "scale"
+GP_MAX_ROWS = 8000  # larger surveys: no GP candidate (its grid and model file grow with the area)
 MAX_CV_ROWS = 4000
 # AP turnover between a survey and later scans (APs replaced, moved, switched off; scans that miss
 # an AP): the validation scans are scored as recorded and with TURNOVER_APS of the APs removed and
@@ -253,8 +260,9 @@ def _knn_candidates(
                         idx, dist = knn.neighbours(queries[va], max(PLACE_KS))
                         for ki, k in enumerate(PLACE_KS):
                             for wi in (0, 1):
-                                hits[ki, wi] += 0.5 * _place_hits(places, tr, va, idx[:, :k], dist[:, :k],
-                                                                  bool(wi))
+                                hits[ki, wi] += 0.5 * _place_hits(
+                                    places, tr, va, idx[:, :k], dist[:, :k], bool(wi)
+                                )
             err = np.hypot(oof[..., 0] - xy[:, 0], oof[..., 1] - xy[:, 1]).mean(axis=-1).mean(axis=0)
             seconds = time.perf_counter() - t0
             ki, wi = np.unravel_index(int(np.argmin(err)), err.shape)
@@ -364,17 +372,84 @@ def _dnn_units(cfg: TrainConfig) -> float:
     return 4.0 * cfg.ensemble
 
 
-def _blends(knn: Candidate, dnn: Candidate) -> list[Candidate]:
-    return [
-        Candidate(
-            f"blend {w:.1f} × {dnn.name} + {1 - w:.1f} × {knn.name}",
-            "blend",
-            {"dnn_weight": w, "dnn": dnn.name, "knn": knn.name},
-            w * dnn.oof + (1 - w) * knn.oof,
-            w * dnn.oof_turnover + (1 - w) * knn.oof_turnover,
+def _blends(parts: list[Candidate]) -> list[Candidate]:
+    """Every convex combination of the parts on a BLEND_STEP grid that mixes at least two of them."""
+    steps = round(1 / BLEND_STEP)
+    out = []
+    for combo in itertools.product(range(steps + 1), repeat=len(parts)):
+        if sum(combo) != steps or sum(1 for c in combo if c) < 2:
+            continue
+        w = [c / steps for c in combo]
+        used = [(wi, p) for wi, p in zip(w, parts, strict=True) if wi]
+        name = "blend " + " + ".join(f"{wi:.1f} × {p.name}" for wi, p in used)
+        out.append(
+            Candidate(
+                name,
+                "blend",
+                {"weights": [wi for wi, _ in used], "parts": [p.name for _, p in used]},
+                sum(wi * p.oof for wi, p in used),
+                sum(wi * p.oof_turnover for wi, p in used),
+            )
         )
-        for w in BLEND_WEIGHTS
-    ]
+    return out
+
+
+def place_keys(places: Places) -> np.ndarray:
+    """Each row's radio-map key: its floor when there are several, its building when several
+    (what `PlaceModel` predicts)."""
+    floor = places.floor if places.n_floors > 1 else None
+    building = places.building if places.n_buildings > 1 else None
+    n = len(floor) if floor is not None else len(building) if building is not None else 0
+    return np.array(
+        [
+            place_key(None if floor is None else floor[i], None if building is None else building[i])
+            for i in range(n)
+        ],
+        dtype=object,
+    )
+
+
+def _gp_candidate(
+    rssi: np.ndarray,
+    shifted: np.ndarray,
+    xy: np.ndarray,
+    base: FeatureSpec,
+    folds: list,
+    places: Places,
+    work: _Work,
+) -> Candidate:
+    """The Gaussian-process radio map, its length scale, noise and temperature tuned on the folds."""
+    t0 = time.perf_counter()
+    spec = with_norm(base, GP_NORM, rssi)
+    feats, feats_shifted = transform(spec, rssi), transform(spec, shifted)
+    keys = place_keys(places) if places.n_floors > 1 or places.n_buildings > 1 else np.full(len(xy), "|")
+    best: Candidate | None = None
+    for ell, lam in itertools.product(GP_ELLS, GP_LAMS):
+        oof = np.zeros((2, len(GP_TEMPERATURES), len(xy), 2))
+        for tr, va in folds:
+            for key in np.unique(keys[va]):
+                vb, tb = va[keys[va] == key], tr[keys[tr] == key]
+                if len(tb) < 2:
+                    tb = tr
+                radio = GPRadioMap.fit(feats[tb], xy[tb], ell=ell, lam=lam)
+                for v, queries in enumerate((feats, feats_shifted)):
+                    loglik = radio.loglik(queries[vb])
+                    for ti, temp in enumerate(GP_TEMPERATURES):
+                        oof[v, ti, vb] = posterior_mean(loglik, radio.grid, temp)
+        work.step(f"cross-validating the GP radio map (ell {ell} m, lam {lam})")
+        for ti, temp in enumerate(GP_TEMPERATURES):
+            c = Candidate(
+                f"gp radio map ell={ell} lam={lam} T={temp:g}",
+                "gp",
+                {"norm": GP_NORM, "ell": ell, "lam": lam, "temperature": temp},
+                oof[0, ti],
+                oof[1, ti],
+            )
+            if best is None or c.score(xy) < best.score(xy):
+                best = c
+    assert best is not None
+    best.seconds = time.perf_counter() - t0
+    return best
 
 
 def select(
@@ -404,7 +479,9 @@ def select(
     folds = grouped_folds(labels.reshape(-1), config.folds, config.seed)
     variants = DNN_VARIANTS if variants is None else variants
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
-    work = _Work(len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds), progress)
+    with_gp = len(rows) <= GP_MAX_ROWS
+    units = len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds)
+    work = _Work(units + (len(GP_ELLS) * len(GP_LAMS) if with_gp else 0), progress)
     shifted = turnover(rssi, config.seed)
     candidates, place = _knn_candidates(rssi, shifted, xy, base, folds, places_cv, work)
     knn_best = min(candidates, key=lambda c: c.score(xy))
@@ -418,9 +495,15 @@ def select(
             )
         )
     candidates += dnns
+    blend_parts = [knn_best]
     if dnns:
-        dnn_best = min(dnns, key=lambda c: c.score(xy))
-        candidates += _blends(knn_best, dnn_best)
+        blend_parts.append(min(dnns, key=lambda c: c.score(xy)))
+    if with_gp and not (cancel is not None and cancel.is_set()):
+        gp = _gp_candidate(rssi, shifted, xy, base, folds, places_cv, work)
+        candidates.append(gp)
+        blend_parts.append(gp)
+    if len(blend_parts) > 1:
+        candidates += _blends(blend_parts)
     best = min(candidates, key=lambda c: c.score(xy))
     return Selection(candidates, best, xy, len(folds), kind, len(rows), place), base
 
@@ -441,14 +524,31 @@ def _refit(
     xy = np.asarray(table.xy, float)
     by_name = {c.name: c for c in selection.candidates}
     if best.family == "blend":
-        dnn = _refit(
-            by_name[best.params["dnn"]], selection, table, base, config, place_model, on_epoch_end, cancel
+        return BlendPart(
+            [
+                (
+                    float(w),
+                    _refit(by_name[name], selection, table, base, config, place_model, on_epoch_end, cancel),
+                )
+                for w, name in zip(best.params["weights"], best.params["parts"], strict=True)
+            ]
         )
-        knn = _refit(
-            by_name[best.params["knn"]], selection, table, base, config, place_model, on_epoch_end, cancel
-        )
-        w = float(best.params["dnn_weight"])
-        return BlendPart([(w, dnn), (1 - w, knn)])
+    if best.family == "gp":
+        p = best.params
+        spec = with_norm(base, p["norm"], rssi)
+        feats = transform(spec, rssi)
+        keys = place_keys(places) if place_model is not None else np.full(len(table), "|")
+        maps = {
+            str(k): GPRadioMap.fit(
+                feats[keys == k],
+                xy[keys == k],
+                ell=float(p["ell"]),
+                lam=float(p["lam"]),
+                temperature=float(p["temperature"]),
+            )
+            for k in np.unique(keys)
+        }
+        return GPPart(spec, maps, place_model, {"ell": float(p["ell"]), "lam": float(p["lam"])})
     if best.family in ("knn", "wknn"):
         p = best.params
         return per_building(

@@ -27,6 +27,7 @@ import torch
 from pipeline.features import FeatureSpec, transform
 from pipeline.knn import KNNRegressor, vote
 from pipeline.model import PaperDNN
+from pipeline.radiomap import GPRadioMap
 
 
 @dataclass
@@ -149,6 +150,48 @@ class PlaceModel:
         }
 
 
+def place_key(floor: object, building: object) -> str:
+    """The key of a (floor, building) pair (either may be None: unknown or only one)."""
+    return f"{'' if building is None else building}|{'' if floor is None else int(floor)}"  # type: ignore[call-overload]
+
+
+@dataclass
+class GPPart:
+    """Gaussian-process radio maps (`pipeline.radiomap`), one per floor of each building; a scan
+    goes to the map of its predicted floor and building."""
+
+    spec: FeatureSpec
+    maps: dict[str, GPRadioMap]
+    places: PlaceModel | None = None
+    params: dict[str, float] = field(default_factory=dict)  # ell, lam (for the description)
+
+    def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
+        x = transform(self.spec, rssi)
+        if len(self.maps) == 1 or self.places is None:
+            return next(iter(self.maps.values())).predict(x)
+        floor, building = self.places.predict_rssi(rssi)
+        keys = [place_key(None if floor is None else floor[i], None if building is None else building[i])
+                for i in range(len(x))]
+        out = np.zeros((len(x), 2))
+        fallback = next(iter(self.maps.values()))
+        for key in set(keys):
+            rows = np.flatnonzero(np.array(keys) == key)
+            out[rows] = self.maps.get(key, fallback).predict(x[rows])
+        return out
+
+    def to_json(self, store: Store) -> dict[str, Any]:
+        key = store.key("gp")
+        names = sorted(self.maps)
+        for i, name in enumerate(names):
+            m = self.maps[name]
+            store.arrays[f"{key}.{i}.grid"] = m.grid
+            store.arrays[f"{key}.{i}.mean"] = m.mean
+            store.arrays[f"{key}.{i}.var"] = m.var
+        first = self.maps[names[0]]
+        return {"type": "gp", "key": key, "norm": _norm_json(self.spec), "maps": names,
+                "temperature": first.temperature, "robust": first.robust, **self.params}
+
+
 @dataclass
 class PerPlacePart:
     """One regressor per building: a row goes to the regressor of its predicted building."""
@@ -211,6 +254,17 @@ def part_from_json(
         return DNNPart(
             _spec(base, data["norm"]), nets, np.asarray(norm["mean"], float), np.asarray(norm["std"], float)
         )
+    if kind == "gp":
+        key = data["key"]
+        a = store.arrays
+        maps = {name: GPRadioMap(a[f"{key}.{i}.grid"], a[f"{key}.{i}.mean"], a[f"{key}.{i}.var"],
+                                 float(data["temperature"]), float(data["robust"]))
+                for i, name in enumerate(data["maps"])}
+        for m in maps.values():
+            if m.mean.shape[1] != base.n_inputs or len(m.mean) != len(m.grid):
+                raise ValueError(f"{key}: radio map of {m.mean.shape} does not match the {base.n_inputs} APs")
+        return GPPart(_spec(base, data["norm"]), maps, places,
+                      {k: float(data[k]) for k in ("ell", "lam") if k in data})
     if kind == "blend":
         return BlendPart(
             [(float(p["weight"]), part_from_json(p["part"], base, store, places)) for p in data["parts"]]

@@ -162,7 +162,7 @@ def test_auto_is_deterministic_stores_its_candidates_and_round_trips(tmp_path) -
     assert scores == sorted(scores) and sum(c["chosen"] for c in sel["candidates"]) == 1
     assert sel["candidates"][0]["chosen"] and sel["chosen"] == sel["candidates"][0]["candidate"]
     families = {c["family"] for c in sel["candidates"]}
-    assert {"knn", "dnn", "blend"} <= families and sel["cv"]["groups"] == "block"
+    assert {"knn", "dnn", "gp", "blend"} <= families and sel["cv"]["groups"] == "block"
     save(a, tmp_path / "m")
     frame = pd.read_csv(tmp_path / "m" / CANDIDATES_CSV)
     assert list(frame.columns[:4]) == ["candidate", "family", "score_m", "cv_mean_m"]
@@ -175,3 +175,27 @@ def test_auto_is_deterministic_stores_its_candidates_and_round_trips(tmp_path) -
 
 def _no_nan(token: str) -> float:
     raise AssertionError(f"model.json holds {token}")
+
+
+def test_gp_radio_map_interpolates_a_smooth_field_and_round_trips() -> None:
+    from pipeline.estimators import GPPart, Store, part_from_json
+    from pipeline.features import fit_spec, match_columns, with_norm
+    from pipeline.radiomap import GPRadioMap, candidate_grid
+
+    table = synthetic_table(200, 12, seed=11, noise_db=1.0)
+    base = fit_spec(table, norm="none")
+    rssi, _ = match_columns(base, table)
+    spec = with_norm(base, "scale", rssi)
+    from pipeline.features import transform
+
+    feats = transform(spec, rssi)
+    radio = GPRadioMap.fit(feats[:150], table.xy[:150], ell=2.0, lam=0.3, temperature=3.0)
+    grid = candidate_grid(table.xy[:150])
+    assert len(grid) == len(radio.grid) and (radio.var > 0).all()
+    err = np.hypot(*(radio.predict(feats[150:]) - table.xy[150:]).T).mean()
+    centroid = np.hypot(*(table.xy[150:] - table.xy[:150].mean(axis=0)).T).mean()
+    assert err < 0.5 * centroid
+    part = GPPart(spec, {"|": radio}, None, {"ell": 2.0, "lam": 0.3})
+    store = Store()
+    again = part_from_json(part.to_json(store), base, store)
+    np.testing.assert_array_equal(part.predict_rssi(rssi[150:]), again.predict_rssi(rssi[150:]))

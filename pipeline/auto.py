@@ -71,12 +71,17 @@ DNN_VARIANTS: dict[str, dict[str, Any]] = {
 # 20,000-row survey trains in minutes on the robot's CPU.
 LARGE_BATCH_ROWS, LARGE_BATCH = 4000, 128
 BLEND_STEP = 0.1  # blend weights: every point of the simplex on this grid
-GP_ELLS = (1.5, 3.0, 6.0)  # radio-map kernel length scales (m)
-GP_LAMS = (0.3, 1.0)  # noise-to-signal ratios
+GP_ELLS = (0.75, 1.5, 3.0, 6.0)  # radio-map kernel length scales (m)
+GP_LAMS = (0.1, 0.3, 1.0)  # noise-to-signal ratios
 GP_TEMPERATURES = (1.0, 3.0, 10.0)
 GP_NORM = "scale"
 GP_MAX_ROWS = 8000  # larger surveys: no GP candidate (its grid and model file grow with the area)
 MAX_CV_ROWS = 4000
+# A continuous robot survey is cross-validated twice: by blocks (places it never saw) and by
+# passes (stretches of PASS_S seconds held out, the robot's other passes over the same places kept:
+# the second visit of a surveyed room); the score is the mean of both.
+PASS_S = 30.0
+MIN_SCAN_PERIOD_S, MAX_SCAN_PERIOD_S = 0.2, 10.0
 # AP turnover between a survey and later scans (APs replaced, moved, switched off; scans that miss
 # an AP): the validation scans are scored as recorded and with TURNOVER_APS of the APs removed and
 # TURNOVER_MISSES of the remaining detections dropped. A model that leans on a few APs looks good
@@ -193,6 +198,24 @@ def _cv_groups(
     )
 
 
+def is_continuous_survey(timestamp: np.ndarray, xy: np.ndarray) -> bool:
+    """Rows of one continuous survey (a robot driving, scanning about once a second, each row at
+    its own place) rather than repeated scans at reference points (public datasets)."""
+    if len(timestamp) < 10:
+        return False
+    dt = np.diff(np.sort(np.asarray(timestamp, float)))
+    _, counts = np.unique(np.round(np.asarray(xy, float) / 0.01), axis=0, return_counts=True)
+    shared = float(counts[counts > 1].sum()) / len(xy)
+    return bool(MIN_SCAN_PERIOD_S <= np.median(dt) <= MAX_SCAN_PERIOD_S and shared < 0.1)
+
+
+def pass_labels(timestamp: np.ndarray, seconds: float = PASS_S) -> np.ndarray:
+    """Each row's pass of the robot: consecutive `seconds`-long stretches of the survey."""
+    t = np.asarray(timestamp, float)
+    _, labels = np.unique(np.floor((t - t.min()) / seconds).astype(np.int64), return_inverse=True)
+    return labels.reshape(-1)
+
+
 def _subsample(labels: np.ndarray, max_rows: int, seed: int) -> np.ndarray:
     """Sorted row indices of whole groups, drawn at random until about max_rows rows."""
     if len(labels) <= max_rows:
@@ -231,9 +254,11 @@ def _knn_candidates(
 ) -> tuple[list[Candidate], dict[str, Any] | None]:
     """Every representation × distance × k × weighting, and the best floor/building vote."""
     n = len(xy)
+    slots = 1 + max(off for _, _, off in folds) // n  # fold schemes (see `select`)
+    xy_all = np.tile(xy, (slots, 1))
     building = places.building if places.n_buildings > 1 else None
     multi = places.n_floors > 1 or places.n_buildings > 1
-    k_grid = list(range(1, min(K_MAX, max(1, min(len(tr) for tr, _ in folds))) + 1))
+    k_grid = list(range(1, min(K_MAX, max(1, min(len(tr) for tr, _, _ in folds))) + 1))
     best: list[Candidate] = []
     place_scores: list[tuple[float, dict[str, Any]]] = []
     for norm in KNN_NORMS:
@@ -241,9 +266,9 @@ def _knn_candidates(
         feats, feats_shifted = transform(spec, rssi), transform(spec, shifted)
         for metric in METRICS:
             t0 = time.perf_counter()
-            oof = np.zeros((2, len(k_grid), 2, n, 2))  # (clean|turnover, k, weighted, row, xy)
+            oof = np.zeros((2, len(k_grid), 2, slots * n, 2))  # (clean|turnover, k, weighted, row, xy)
             hits = np.zeros((len(PLACE_KS), 2))
-            for tr, va in folds:
+            for tr, va, off in folds:
                 for tb, vb in _routes(tr, va, building):
                     knn = KNNRegressor(k=len(k_grid), metric=metric).fit(feats[tb], xy[tb])
                     for v, queries in enumerate((feats, feats_shifted)):
@@ -251,7 +276,7 @@ def _knn_candidates(
                         for ki, k in enumerate(k_grid):
                             kk = min(k, idx.shape[1])
                             for wi in (0, 1):
-                                oof[v, ki, wi, vb] = weighted_mean(
+                                oof[v, ki, wi, vb + off] = weighted_mean(
                                     xy[tb][idx[:, :kk]], dist[:, :kk], bool(wi)
                                 )
                 if multi:  # the place vote uses every building's rows (it must find the building)
@@ -263,7 +288,7 @@ def _knn_candidates(
                                 hits[ki, wi] += 0.5 * _place_hits(
                                     places, tr, va, idx[:, :k], dist[:, :k], bool(wi)
                                 )
-            err = np.hypot(oof[..., 0] - xy[:, 0], oof[..., 1] - xy[:, 1]).mean(axis=-1).mean(axis=0)
+            err = np.hypot(oof[..., 0] - xy_all[:, 0], oof[..., 1] - xy_all[:, 1]).mean(axis=-1).mean(axis=0)
             seconds = time.perf_counter() - t0
             ki, wi = np.unravel_index(int(np.argmin(err)), err.shape)
             k, weighted = k_grid[ki], bool(wi)
@@ -295,7 +320,7 @@ def _knn_candidates(
                     for wi2 in (0, 1):
                         place_scores.append(
                             (
-                                hits[ki2, wi2] / n,
+                                hits[ki2, wi2] / (slots * n),
                                 {"norm": norm, "metric": metric, "k": kp, "weighted": bool(wi2)},
                             )
                         )
@@ -339,9 +364,10 @@ def _dnn_candidate(
     building = places.building if places.n_buildings > 1 else None
     cfg = dataclasses.replace(config, model="dnn", **changes)
     t0 = time.perf_counter()
-    oof, oof_turnover = np.zeros_like(xy), np.zeros_like(xy)
+    slots = 1 + max(off for _, _, off in folds) // len(xy)
+    oof, oof_turnover = np.zeros((slots * len(xy), 2)), np.zeros((slots * len(xy), 2))
     best_epochs: list[int] = []
-    for i, (tr, va) in enumerate(folds):
+    for i, (tr, va, off) in enumerate(folds):
         for tb, vb in _routes(tr, va, building):
             fit = fit_dnn_part(
                 base,
@@ -353,8 +379,8 @@ def _dnn_candidate(
                 place_keys=keys[tb],
                 cancel=cancel,
             )
-            oof[vb] = fit.part.predict_rssi(rssi[vb])
-            oof_turnover[vb] = fit.part.predict_rssi(shifted[vb])
+            oof[vb + off] = fit.part.predict_rssi(rssi[vb])
+            oof_turnover[vb + off] = fit.part.predict_rssi(shifted[vb])
             best_epochs += [max(f.best_epoch, 1) for f in fit.fits]
         work.step(f"cross-validating {name}: fold {i + 1}/{len(folds)}", _dnn_units(cfg))
     return Candidate(
@@ -423,10 +449,12 @@ def _gp_candidate(
     spec = with_norm(base, GP_NORM, rssi)
     feats, feats_shifted = transform(spec, rssi), transform(spec, shifted)
     keys = place_keys(places) if places.n_floors > 1 or places.n_buildings > 1 else np.full(len(xy), "|")
+    xy_all = np.tile(xy, (1 + max(off for _, _, off in folds) // len(xy), 1))
     best: Candidate | None = None
     for ell, lam in itertools.product(GP_ELLS, GP_LAMS):
-        oof = np.zeros((2, len(GP_TEMPERATURES), len(xy), 2))
-        for tr, va in folds:
+        slots = 1 + max(off for _, _, off in folds) // len(xy)
+        oof = np.zeros((2, len(GP_TEMPERATURES), slots * len(xy), 2))
+        for tr, va, off in folds:
             for key in np.unique(keys[va]):
                 vb, tb = va[keys[va] == key], tr[keys[tr] == key]
                 if len(tb) < 2:
@@ -435,7 +463,7 @@ def _gp_candidate(
                 for v, queries in enumerate((feats, feats_shifted)):
                     loglik = radio.loglik(queries[vb])
                     for ti, temp in enumerate(GP_TEMPERATURES):
-                        oof[v, ti, vb] = posterior_mean(loglik, radio.grid, temp)
+                        oof[v, ti, vb + off] = posterior_mean(loglik, radio.grid, temp)
         work.step(f"cross-validating the GP radio map (ell {ell} m, lam {lam})")
         for ti, temp in enumerate(GP_TEMPERATURES):
             c = Candidate(
@@ -445,7 +473,7 @@ def _gp_candidate(
                 oof[0, ti],
                 oof[1, ti],
             )
-            if best is None or c.score(xy) < best.score(xy):
+            if best is None or c.score(xy_all) < best.score(xy_all):
                 best = c
     assert best is not None
     best.seconds = time.perf_counter() - t0
@@ -476,7 +504,14 @@ def select(
     )
     places_cv = places.subset(rows)
     _, labels = np.unique(labels, return_inverse=True)
-    folds = grouped_folds(labels.reshape(-1), config.folds, config.seed)
+    folds = [(tr, va, 0) for tr, va in grouped_folds(labels.reshape(-1), config.folds, config.seed)]
+    schemes = [kind]
+    if is_continuous_survey(table.timestamp[rows], xy):  # a robot survey: its passes too (module doc)
+        passes = pass_labels(table.timestamp[rows])
+        if len(np.unique(passes)) >= 2:
+            folds += [(tr, va, len(rows)) for tr, va in grouped_folds(passes, config.folds, config.seed)]
+            schemes.append("pass")
+    xy_scored = np.tile(xy, (len(schemes), 1))
     variants = DNN_VARIANTS if variants is None else variants
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
     with_gp = len(rows) <= GP_MAX_ROWS
@@ -484,7 +519,7 @@ def select(
     work = _Work(units + (len(GP_ELLS) * len(GP_LAMS) if with_gp else 0), progress)
     shifted = turnover(rssi, config.seed)
     candidates, place = _knn_candidates(rssi, shifted, xy, base, folds, places_cv, work)
-    knn_best = min(candidates, key=lambda c: c.score(xy))
+    knn_best = min(candidates, key=lambda c: c.score(xy_scored))
     dnns = []
     for name, changes in variants.items():
         if cancel is not None and cancel.is_set():
@@ -497,15 +532,16 @@ def select(
     candidates += dnns
     blend_parts = [knn_best]
     if dnns:
-        blend_parts.append(min(dnns, key=lambda c: c.score(xy)))
+        blend_parts.append(min(dnns, key=lambda c: c.score(xy_scored)))
     if with_gp and not (cancel is not None and cancel.is_set()):
         gp = _gp_candidate(rssi, shifted, xy, base, folds, places_cv, work)
         candidates.append(gp)
         blend_parts.append(gp)
     if len(blend_parts) > 1:
         candidates += _blends(blend_parts)
-    best = min(candidates, key=lambda c: c.score(xy))
-    return Selection(candidates, best, xy, len(folds), kind, len(rows), place), base
+    best = min(candidates, key=lambda c: c.score(xy_scored))
+    n_folds = len(folds) // len(schemes)
+    return Selection(candidates, best, xy_scored, n_folds, " + ".join(schemes), len(rows), place), base
 
 
 def _refit(

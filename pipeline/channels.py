@@ -15,3 +15,12 @@ def channel_of(frequency_mhz: int) -> int:
     if 5950 <= f <= 7125:
         return (f - 5950) // 5
     return 0
+
+
+def is_channel_frequency(frequency_mhz: int) -> bool:
+    """True for the exact centre frequency of a 2.4, 5 or 6 GHz channel (2412, 2437, 5180, ...)."""
+    f = int(frequency_mhz)
+    if f == 2484:
+        return True
+    base = 2407 if f < 3000 else 5000 if f < 5925 else 5950
+    return channel_of(f) != 0 and (f - base) % 5 == 0

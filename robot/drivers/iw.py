@@ -24,15 +24,13 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from robot.clock import NS_PER_S, Clock
-from robot.config import Config
+from robot.config import IFACE_PATTERN, Config
 from robot.devices import BssObservation, LinkState, LinkStatus, WifiScan
 
 NS_PER_MS = 1_000_000
 log = logging.getLogger(__name__)
 
-# Linux interface names: at most 15 bytes (IFNAMSIZ - 1), no '/', no whitespace. We also refuse a
-# leading '-' so a name can never be read as an option by iw.
-_IFACE_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.:@-]{0,14}")
+_IFACE_RE = re.compile(IFACE_PATTERN)
 
 # Entries whose `last seen` is this much before the scan started still count as heard by this
 # scan: "ms ago" is counted in jiffies (up to 10 ms off at HZ=100). It is printed before we read our

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import sys
 from pathlib import Path
 
-from robot.config import Config, config_from_dict
+from robot.config import SECTIONS, Config, config_from_dict, rules
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -25,10 +24,10 @@ def full_config_block() -> str:
 def test_every_setting_is_in_the_documented_config() -> None:
     data = tomllib.loads(full_config_block())
     config = config_from_dict(data)  # unknown keys or wrong types would raise InputError
-    for section in dataclasses.fields(Config):
-        documented = set(data.get(section.name, {}))
-        known = {f.name for f in dataclasses.fields(type(getattr(Config(), section.name)))}
-        assert documented == known, f"[{section.name}] missing from the doc: {sorted(known - documented)}"
+    for section in SECTIONS:
+        documented = set(data.get(section, {}))
+        known = {key for (sec, key) in rules() if sec == section}
+        assert documented == known, f"[{section}] missing from the doc: {sorted(known - documented)}"
     assert (config.robot.backend, config.wifi.backend, config.lidar.backend) == ("x3", "iw", "rplidar")
 
 

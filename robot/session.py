@@ -60,6 +60,7 @@ NS_PER_S = 1_000_000_000
 _POSE_HISTORY_S = 60.0
 _BATTERY_PERIOD_NS = NS_PER_S  # /battery at 1 Hz (the board reports 25 Hz)
 _DRIFT_PERIOD_NS = NS_PER_S // 10  # drift against ground truth is sampled at 10 Hz
+_LINK_CHECK_NS = NS_PER_S // 2  # how often the control loop looks at the WiFi scanner's link
 _DEFAULT_AREA = ((-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0))
 
 
@@ -187,6 +188,8 @@ class SurveySession:
         self._last_state: TeleopState | None = None
         self._last_cmd = ZERO_TWIST
         self._last_reason = "idle"
+        self._wifi_checked_ns = 0
+        self._wifi_failure = ""
         self._started = False
         self._closed = False
         self._start_ns = clock.now_ns()
@@ -308,7 +311,28 @@ class SurveySession:
         self._last_state = state
         self._last_cmd = decision.twist
         self._check_recorder()
+        self._check_wifi_link(now)
         return decision.twist
+
+    def _check_wifi_link(self, now: int) -> None:
+        """A failing scanner (iw not allowed, its output not understood, ...) says why in the log,
+        once per reason: the status panel only shows "wifi FAILED", and no scan reaches the bag."""
+        if now - self._wifi_checked_ns < _LINK_CHECK_NS:
+            return
+        self._wifi_checked_ns = now
+        try:
+            link = self.devices.wifi.link()
+        except Exception:  # links() reports a broken link(); nothing to add here
+            return
+        failure = link.detail if link.state == LinkState.FAILED else ""
+        if failure != self._wifi_failure:
+            if failure:
+                self._emit("error", "scan", f"WiFi scanner failed: {failure}")
+            elif link.state == LinkState.OK:
+                self._emit("info", "scan", "WiFi scanner working again")
+            else:
+                return  # connecting / stale: wait for a verdict
+            self._wifi_failure = failure
 
     def _check_recorder(self) -> None:
         """A failed bag writer (disk full, I/O error) ends the recording with one clear event.

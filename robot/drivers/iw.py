@@ -3,7 +3,9 @@
 `iw` is run as a subprocess with an argument list (never a shell). Its output is "not stable" by
 its own help text, so the parser accepts every variant seen in iw versions still shipped
 (research/hardware.md §3.2): `freq: 2437` and `freq: 2437.0`, `signal: -52.00 dBm` and
-`signal: N/100`, `last seen: N ms ago` and `last seen: S.mmms [boottime]`, escaped SSIDs.
+`signal: N/100`, `last seen: N ms ago` and `last seen: S.mmms [boottime]`, escaped SSIDs, and
+attributes indented with a tab or with spaces (old builds, captures copied from a terminal). Output
+with BSS entries of which none can be read is a scan failure ("unparsed"), never an empty scan.
 
 A scan's BSS list is the kernel's cache (cfg80211 keeps entries 30 s), so entries not heard
 during this scan are dropped by their `last seen` age: a fingerprint must never carry a stale RSSI.
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.text import sanitize_for_terminal
 from robot.clock import NS_PER_S, Clock
 from robot.config import IFACE_PATTERN, Config
 from robot.devices import BssObservation, LinkState, LinkStatus, WifiScan
@@ -66,7 +69,8 @@ class WifiScanError(RuntimeError):
 
     Attributes:
         kind: "busy", "aborted", "permission", "down", "no_device", "rfkill", "invalid",
-            "no_nl80211", "not_found", "timeout", "refused", "not_running" or "unknown".
+            "no_nl80211", "not_found", "timeout", "refused", "not_running", "unparsed" (output
+            not understood) or "unknown".
         retryable: True when trying again soon can succeed (busy, aborted, rate limited).
     """
 
@@ -101,13 +105,15 @@ def run_command(argv: Sequence[str], timeout_s: float) -> RunResult:
 
 
 # ---------------------------------------------------------------- the scan parser (pure)
+# Attribute lines are matched without their indentation (see `_parse_blocks`).
 _BSS_RE = re.compile(r"^BSS ([0-9a-fA-F]{2}(?::[0-9a-fA-F]{2}){5})(?:\s*\(on ([^)]*)\))?(?: -- (.*))?")
-_FREQ_RE = re.compile(r"^\tfreq: (\d+)(?:\.(\d+))?\s*$")
-_SIGNAL_DBM_RE = re.compile(r"^\tsignal: (-?\d+)\.(-?\d+) dBm\s*$")
-_SIGNAL_UNSPEC_RE = re.compile(r"^\tsignal: (\d+)/100\s*$")
-_SEEN_MS_RE = re.compile(r"^\tlast seen: (\d+) ms ago\s*$")
-_SEEN_BOOT_RE = re.compile(r"^\tlast seen: (\d+)\.(\d{3})s \[boottime\]\s*$")
-_SSID_RE = re.compile(r"^\tSSID: ?(.*)$")
+_FREQ_RE = re.compile(r"^freq: (\d+)(?:\.(\d+))?\s*$")
+_SIGNAL_DBM_RE = re.compile(r"^signal: (-?\d+)(?:\.(-?\d+))? dBm\s*$")
+_SIGNAL_UNSPEC_RE = re.compile(r"^signal: (\d+)/100\s*$")
+_SEEN_MS_RE = re.compile(r"^last seen: (\d+) ms ago\s*$")
+_SEEN_BOOT_RE = re.compile(r"^last seen: (\d+)\.(\d{3})s \[boottime\]\s*$")
+_SSID_RE = re.compile(r"^SSID: ?(.*)$")
+_INDENT_RE = re.compile(r"^[ \t]*")
 _HEX_ESCAPE_RE = re.compile(r"\\x([0-9a-fA-F]{2})")
 
 
@@ -127,8 +133,9 @@ def unescape_ssid(text: str) -> str:
     return raw.decode("utf-8", "backslashreplace")
 
 
-def _signal_dbm(int_part: str, frac_part: str) -> int:
+def _signal_dbm(int_part: str, frac_part: str | None) -> int:
     # iw prints mBm as "%d.%.2d" of (s/100, s%100): -5250 mBm → "-52.-50", -50 mBm → "0.-50".
+    frac_part = frac_part or "0"
     negative = int_part.startswith("-") or frac_part.startswith("-")
     value = abs(int(int_part)) + abs(int(frac_part)) / 100.0
     value = -value if negative else value
@@ -146,16 +153,32 @@ class _Block:
 
 
 def _parse_blocks(text: str) -> list[_Block]:
+    """The BSS blocks of a scan, each with what its attribute lines say.
+
+    iw indents a BSS's attributes with one tab and their details deeper; old iw builds and
+    captures copied from a terminal or a web page indent with spaces instead (and a capture may
+    be indented as a whole). So a block's attribute level is the indentation of its first line
+    after the `BSS` line, tabs or spaces, and only lines at exactly that level are read: a detail
+    line never stands in for an attribute.
+    """
     blocks: list[_Block] = []
     current: _Block | None = None
-    for line in text.splitlines():
-        line = line.rstrip("\r")
-        m = _BSS_RE.match(line)
-        if m:
-            current = _Block(bssid=m.group(1).lower())
+    header_indent = level = ""
+    for raw in text.splitlines():
+        raw = raw.rstrip("\r")
+        indent = _INDENT_RE.match(raw).group(0)  # type: ignore[union-attr]  # always matches
+        line = raw[len(indent):]
+        if line.startswith("BSS "):
+            m = _BSS_RE.match(line)  # a BSS line without a MAC we can read starts an unreadable block
+            current = _Block(bssid=m.group(1).lower() if m else "")
             blocks.append(current)
+            header_indent, level = indent, ""
             continue
-        if current is None or not line.startswith("\t"):
+        if current is None or not line or len(indent) <= len(header_indent):
+            continue
+        if not level:
+            level = indent
+        if indent != level:
             continue
         if current.freq is None and (m := _FREQ_RE.match(line)):
             current.freq = int(m.group(1))  # the kHz offset ("2437.0") never changes a WiFi channel
@@ -172,6 +195,29 @@ def _parse_blocks(text: str) -> list[_Block]:
     return blocks
 
 
+@dataclass(frozen=True)
+class ParsedScan:
+    """What `parse_scan_text` made of one scan output.
+
+    Attributes:
+        observations: one per BSSID heard in the scan window (see `parse_scan`).
+        entries: `BSS` blocks in the text.
+        unreadable: blocks without a MAC, a frequency or a signal line we understand.
+        has_text: the output was not blank.
+    """
+
+    observations: list[BssObservation]
+    entries: int
+    unreadable: int
+    has_text: bool
+
+    @property
+    def not_understood(self) -> bool:
+        """Text that is not an empty scan, yet no entry could be read: the format is not understood
+        (recording this as "no AP heard" would be a silently wrong fingerprint)."""
+        return self.has_text and self.unreadable == self.entries
+
+
 def parse_scan(
     text: str,
     now_ns: int,
@@ -180,7 +226,20 @@ def parse_scan(
     not_before_ns: int | None = None,
     frequencies_mhz: Collection[int] | None = None,
 ) -> list[BssObservation]:
-    """Parse `iw dev IFACE scan` (or `scan dump`) output into observations.
+    """Parse `iw dev IFACE scan` (or `scan dump`) output into observations (`parse_scan_text`'s)."""
+    return parse_scan_text(text, now_ns, boottime_now_ns=boottime_now_ns, not_before_ns=not_before_ns,
+                           frequencies_mhz=frequencies_mhz).observations
+
+
+def parse_scan_text(
+    text: str,
+    now_ns: int,
+    *,
+    boottime_now_ns: int | None = None,
+    not_before_ns: int | None = None,
+    frequencies_mhz: Collection[int] | None = None,
+) -> ParsedScan:
+    """Parse `iw dev IFACE scan` (or `scan dump`) output into observations, counting what was unreadable.
 
     Args:
         text: iw's stdout.
@@ -191,13 +250,16 @@ def parse_scan(
         frequencies_mhz: keep only BSSs on these channels (the scan's own channel list).
 
     Returns:
-        One observation per BSSID (the most recently heard if listed twice), in output order.
-        Entries without a frequency or a signal are skipped.
+        One observation per BSSID (the most recently heard if listed twice), in output order, and
+        the counts of entries and of entries without a frequency or a signal (skipped).
     """
     wanted = set(frequencies_mhz) if frequencies_mhz else None
     by_bssid: dict[str, BssObservation] = {}
-    for block in _parse_blocks(text):
-        if block.freq is None or block.rssi is None:
+    blocks = _parse_blocks(text)
+    unreadable = 0
+    for block in blocks:
+        if not block.bssid or block.freq is None or block.rssi is None:
+            unreadable += 1
             continue
         if wanted is not None and block.freq not in wanted:
             continue
@@ -217,7 +279,7 @@ def parse_scan(
         old = by_bssid.get(block.bssid)
         if old is None or obs.seen_ns > old.seen_ns:
             by_bssid[block.bssid] = obs
-    return list(by_bssid.values())
+    return ParsedScan(list(by_bssid.values()), len(blocks), unreadable, bool(text.strip()))
 
 
 # ---------------------------------------------------------------- errors and exit codes (pure)
@@ -263,6 +325,21 @@ def classify_failure(result: RunResult, iw_path: str, iface: str) -> WifiScanErr
         return WifiScanError(kind, template.format(iface=iface, iw=iw_real), retryable)
     first = stderr.splitlines()[0] if stderr else f"exit status {result.returncode}"
     return WifiScanError("unknown", f"iw failed: {first}")
+
+
+def not_understood_error(stdout: str, parsed: ParsedScan, iw_path: str, iface: str) -> WifiScanError:
+    """The failure of a scan whose output could not be read (never recorded as an empty scan)."""
+    if parsed.entries:
+        entries = f"{parsed.entries} BSS entr{'y' if parsed.entries == 1 else 'ies'}"
+        what = f"{entries}, none with a frequency and signal"
+    else:
+        first = next(line for line in stdout.splitlines() if line.strip())
+        what = f"no BSS entry (it starts {sanitize_for_terminal(first.strip(), max_len=40)!r})"
+    return WifiScanError(
+        "unparsed",
+        f"iw output not understood: {what} we can read; nothing recorded. "
+        f"Save `{iw_path} dev {iface} scan dump` to a file and report it with `iw --version`",
+    )
 
 
 def scan_command(
@@ -499,10 +576,12 @@ class IwScanner(PeriodicScanner):
             raise failure
         # Heard during this scan, and not older than max_age_s: everything else is cfg80211's cache.
         not_before = max(start - SEEN_SLACK_NS, end - self._max_age_ns)
-        bss = parse_scan(
+        parsed = parse_scan_text(
             result.stdout, end, boottime_now_ns=boot, not_before_ns=not_before, frequencies_mhz=self._freqs
         )
-        return WifiScan(start, end, iface, self.backend, self._freqs, tuple(bss))
+        if parsed.not_understood:
+            raise not_understood_error(result.stdout, parsed, self._iw, iface)
+        return WifiScan(start, end, iface, self.backend, self._freqs, tuple(parsed.observations))
 
     def scan_once(self) -> WifiScan:
         """Run one scan now, retrying with backoff while the radio is busy.

@@ -167,8 +167,10 @@ def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, t
                 scan, truth = scans.get(timeout=0 if sim is not None else timeout_s)
             except queue.Empty:
                 if sim is None or idle_s > timeout_s:
+                    link = devices.wifi.link()
+                    why = f" ({link.detail})" if link.state.value in ("failed", "stale") else ""
                     raise InputError(
-                        f"no WiFi scan within {timeout_s:g} s from {devices.wifi.name}") from None
+                        f"no WiFi scan within {timeout_s:g} s from {devices.wifi.name}{why}") from None
                 continue
             idle_s = 0.0
             if t0 is None:

@@ -44,7 +44,10 @@ class ScanMatchEstimator:
         self.slam = ScanMatchingSlam(params or SlamParams())
         mount = laser_mount or Pose2D(0.0, 0.0, 0.0)
         self.laser_mount = np.array([mount.x, mount.y, mount.yaw])
+        # (stamp - origin ns, x, y, yaw): times count from the first odometry stamp so the matcher's
+        # float seconds keep their precision (and the result) whatever the wall-clock date is.
         self._odom: deque[tuple[int, float, float, float]] = deque()
+        self._origin_ns: int | None = None
         self._lock = threading.Lock()  # odometry history and published state
         self._match_lock = threading.Lock()  # one scan at a time through the front end
         self._map_to_odom = np.zeros(3)
@@ -57,10 +60,13 @@ class ScanMatchEstimator:
     def update_odom(self, stamp_ns: int, odom_pose: Pose2D) -> None:
         """New odometry pose (odom → base_link)."""
         with self._lock:
-            if self._odom and stamp_ns <= self._odom[-1][0]:
+            if self._origin_ns is None:
+                self._origin_ns = stamp_ns
+            t = stamp_ns - self._origin_ns
+            if self._odom and t <= self._odom[-1][0]:
                 return  # out of order or repeated: keep the history increasing
-            self._odom.append((stamp_ns, odom_pose.x, odom_pose.y, odom_pose.yaw))
-            while len(self._odom) > 2 and self._odom[0][0] < stamp_ns - HISTORY_S / NS:
+            self._odom.append((t, odom_pose.x, odom_pose.y, odom_pose.yaw))
+            while len(self._odom) > 2 and self._odom[0][0] < t - HISTORY_S / NS:
                 self._odom.popleft()
 
     def update_scan(self, scan: LaserScanData) -> Pose2D | None:
@@ -74,16 +80,17 @@ class ScanMatchEstimator:
             scan.time_increment,
             self.slam.params.max_range,
         )
-        scan_s = scan.stamp_ns * NS
-        ref = scan_s + max(0, sp.beams - 1) * scan.time_increment  # the last beam's time
         with self._lock:
             history = np.array(self._odom, dtype=float) if self._odom else None
-        if history is None:
+            origin = self._origin_ns
+        if history is None or origin is None:
             # No odometry yet (the lidar spun up before the board reported): the first scan
             # must be placed at the odometry's start pose, so wait for it.
             with self._lock:
                 self._status = "waiting for odometry"
             return None
+        scan_s = (scan.stamp_ns - origin) * NS
+        ref = scan_s + max(0, sp.beams - 1) * scan.time_increment  # the last beam's time
         pose_at = _odom_lookup(history)
         odom_ref = pose_at(np.array([ref]))[0]
         points = deskew(sp.points, scan_s + sp.times, ref, pose_at, self.laser_mount)
@@ -126,7 +133,8 @@ def _pose2d(p: np.ndarray) -> Pose2D:
 
 
 def _odom_lookup(history: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """times (s) → odom poses: interpolated inside the history, extrapolated a little beyond."""
+    """times (s since the history's origin) → odom poses: interpolated inside the history,
+    extrapolated a little beyond."""
     t = history[:, 0] * NS
     poses = history[:, 1:4]
 

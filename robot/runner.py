@@ -24,7 +24,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from robot.clock import SimClock
+from robot.clock import SIM_EPOCH_NS, SimClock
 from robot.config import Config
 from robot.recorder import bag_size
 from robot.safety import install_exit_stops
@@ -244,6 +244,7 @@ class SurveyResult:
     estop: bool = False
     collisions: int = 0  # times the simulated robot touched a wall or furniture
     events: tuple[str, ...] = field(default_factory=tuple)
+    start_ns: int = SIM_EPOCH_NS  # the simulated clock's start (the bag's first stamps)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -271,10 +272,13 @@ def headless_survey(
     out: str | Path,
     world: Any = None,
     on_progress: Callable[[float], None] | None = None,
+    start_ns: int = SIM_EPOCH_NS,
 ) -> SurveyResult:
     """Drive the simulator's autopilot survey for `duration_s` simulated seconds into bag `out`.
 
-    Deterministic for `config.sim.seed`: same seed, same bag bytes.
+    Deterministic for `config.sim.seed` and `start_ns` (the simulated clock's start, ns since the
+    Unix epoch): same seed and start, same bag bytes; another start shifts every stamp by as much
+    and changes nothing else.
     """
     from robot.autopilot import ROBOT_RADIUS_M, Autopilot
     from robot.factory import build_session, load_sim_world
@@ -284,7 +288,8 @@ def headless_survey(
         raise InputError(f"{out} exists already; not overwriting")
     world = load_sim_world(config) if world is None else world
     events: list[str] = []
-    parts = build_session(config, SimClock(), lambda e: events.append(f"{e.level}:{e.kind}:{e.text}"), world)
+    parts = build_session(config, SimClock(start_ns),
+                          lambda e: events.append(f"{e.level}:{e.kind}:{e.text}"), world)
     session, sim, clock = parts.session, parts.sim, parts.clock
     poly = np.asarray(world.survey_area, dtype=float)
     spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=config.survey.cell_size_m)
@@ -342,4 +347,5 @@ def headless_survey(
         estop=stats.estop_latched,
         collisions=int(getattr(sim, "collisions", 0)),
         events=tuple(events),
+        start_ns=start_ns,
     )

@@ -78,3 +78,21 @@ def test_locate_live_in_simulator_with_truth(demo_dir, capsys) -> None:
 def test_demo_refuses_non_empty_out(demo_dir, capsys) -> None:
     assert main(["demo", "--out", str(demo_dir), "--duration", "5"]) == 2
     assert "not empty" in capsys.readouterr().err
+
+
+def test_demo_bags_are_stamped_at_the_wall_time(demo_dir) -> None:
+    """They were stamped 2024-01-01 (`Timestamp` 1704067201 in survey.csv), unlike `drive`'s."""
+    import time
+
+    from rosbags.rosbag2 import Reader
+
+    def first_stamp(bag) -> int:
+        with Reader(bag) as reader:
+            return reader.start_time
+
+    survey, visit = first_stamp(demo_dir / "bag"), first_stamp(demo_dir / "visit2" / "bag")
+    made = (demo_dir / "bag" / "metadata.yaml").stat().st_mtime_ns
+    assert made - 3600 * 10**9 < survey < made  # the demo ran (30 s simulated) just before it wrote that
+    assert visit >= survey + 30 * 10**9  # the second visit comes after the survey
+    first_row = read_csv(demo_dir / "survey.csv")
+    assert abs(float(first_row.timestamp[0]) - survey / 1e9) < 40 and survey / 1e9 < time.time()

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import InputError
+from robot.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
 
 GRID_SPACINGS = (0.99, 0.66)
 VISIT_S = 120.0  # the second visit's survey length (capped at --duration)
@@ -43,6 +44,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fast", action="store_true", help="smoke-test settings (fewer epochs, short grids)")
     p.add_argument("--pose", choices=("lidar", "odom"), default="lidar",
                    help="live pose estimator of the survey (default: lidar scan matching, like the paper)")
+    p.add_argument("--start-time", help=START_TIME_HELP)
     p.add_argument("--json", action="store_true", help="print report.json to stdout at the end")
     p.set_defaults(run=run)
 
@@ -71,8 +73,9 @@ class _Steps:
 
 def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast: bool = False,
              config: Any = None, log: Callable[[str], None] | None = None,
-             pose: str = "lidar") -> dict[str, Any]:
-    """Run the whole demo into `out_dir`; returns report.json's content.
+             pose: str = "lidar", start_ns: int = SIM_EPOCH_NS) -> dict[str, Any]:
+    """Run the whole demo into `out_dir`; returns report.json's content. The survey's simulated
+    clock starts at `start_ns`, the second visit's where the survey ended.
 
     Raises:
         InputError: a non-empty output directory or a non-positive duration.
@@ -119,7 +122,7 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     plot_dir = out / "plots"
 
     step("simulate: autopilot survey")
-    sim = headless_survey(config, duration_s, out / "bag", world=world)
+    sim = headless_survey(config, duration_s, out / "bag", world=world, start_ns=start_ns)
 
     step("align: interp / nearest / dtw against ground truth; export")
     with open_bag(out / "bag") as bag:
@@ -164,7 +167,8 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     step("second visit: another simulated survey (new seed) scored as a held-out run")
     visit_cfg = replace_section(config, "sim", seed=seed + 100)
     visit_dir = out / "visit2"  # the export's aps.csv/survey.json have fixed names: own directory
-    headless_survey(visit_cfg, min(duration_s, 20.0 if fast else VISIT_S), visit_dir / "bag", world=world)
+    headless_survey(visit_cfg, min(duration_s, 20.0 if fast else VISIT_S), visit_dir / "bag", world=world,
+                    start_ns=start_ns + round(duration_s * 1e9))
     visit = export_bag(visit_dir / "bag", visit_dir / "visit2.csv")
     visit_truth = read_truth(visit_dir / "visit2.csv", len(visit.table))
     errors_by_split["visit2"] = {}
@@ -267,11 +271,13 @@ def run(args: argparse.Namespace) -> int:
     from robot.config import load_config
 
     config = load_config(getattr(args, "config", None))
+    start_ns = parse_start_time(args.start_time)
 
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    data = run_demo(args.out, args.duration, args.seed, args.fast, config=config, log=log, pose=args.pose)
+    data = run_demo(args.out, args.duration, args.seed, args.fast, config=config, log=log, pose=args.pose,
+                    start_ns=start_ns)
     if args.json:
         json.dump(data, sys.stdout, indent=2, default=_default)
         sys.stdout.write("\n")

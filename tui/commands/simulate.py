@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 
 from pipeline.errors import InputError
+from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section
 from robot.recorder import STORAGES
 
@@ -31,6 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scan-period", type=float, default=None,
                    help="seconds between WiFi scan starts (default: [wifi] period_s; 0 = back to back)")
     p.add_argument("--speed", type=float, default=None, help="autopilot speed m/s (default: [survey])")
+    p.add_argument("--start-time", help=START_TIME_HELP)
     p.add_argument("--robot-emulated", action="store_true",
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
                         "iw stand-in), in real time: takes --duration seconds")
@@ -46,6 +49,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out).expanduser()
     if out.exists():
         raise InputError(f"{out} exists already; not overwriting")
+    if args.robot_emulated and args.start_time is not None:
+        raise InputError("--start-time: --robot-emulated runs in real time, stamped by the wall clock")
+    start_ns = parse_start_time(args.start_time)
     config = load_config(getattr(args, "config", None))
     config = replace_section(config, "robot", backend="sim")
     if args.seed is not None:
@@ -72,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         return _emulated(args, config, out, progress)
     from robot.runner import headless_survey
 
-    result = headless_survey(config, args.duration, out, on_progress=progress)
+    result = headless_survey(config, args.duration, out, on_progress=progress, start_ns=start_ns)
     if progress is not None:
         print(file=sys.stderr)
     if args.json:
@@ -86,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     )
     rows = [
         ("bag", f"{result.bag} ({result.storage}, {result.bag_bytes / 1e6:.1f} MB)"),
-        ("simulated", f"{result.duration_s:.0f} s (seed {result.seed})"),
+        ("simulated", f"{result.duration_s:.0f} s (seed {result.seed}) from {utc_text(result.start_ns)}"),
         ("WiFi scans", f"{result.scans}"),
         ("distinct BSSIDs", f"{result.distinct_bssids}"),
         ("distance driven", f"{result.distance_m:.1f} m"),
@@ -103,6 +109,11 @@ def run(args: argparse.Namespace) -> int:
     if result.estop:
         print("warning: the survey ended with the e-stop latched", file=sys.stderr)
     return 0
+
+
+def utc_text(t_ns: int) -> str:
+    """`2026-03-01T14:05:09Z` for a stamp."""
+    return datetime.fromtimestamp(t_ns // 1_000_000_000, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def _emulated(args: argparse.Namespace, config, out: Path, progress) -> int:

@@ -80,7 +80,9 @@ def test_drive_record_export_train_quit_in_tmux(tmux: Tmux, tmp_path: Path) -> N
     rc_file = tmp_path / "rc"
     cmd = f"{WIFI_SURVEY}; echo $? > {rc_file}; sleep 30"
     tmux.run("new-session", "-d", "-s", tmux.name, "-x", "120", "-y", "40", cmd)
-    tmux.wait_for(lambda s: "status" in s and "scans" in s, 60, "the survey screen")
+    screen = tmux.wait_for(lambda s: "status" in s and "scans" in s, 60, "the survey screen")
+    # What is driven and which config was read, on the first line (HOME is tmp_path here).
+    assert screen.splitlines()[0].startswith(" SIMULATOR  config ~/config/wifi-survey/config.toml · ")
 
     tmux.keys("r")
     tmux.wait_for(lambda s: "REC" in s, 10, "recording to start")

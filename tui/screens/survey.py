@@ -34,6 +34,7 @@ from tui.widgets.ap_table import APRowView, APTable
 from tui.widgets.estop_banner import EStopBanner
 from tui.widgets.log_panel import LogPanel
 from tui.widgets.map_panel import MapPanel
+from tui.widgets.source_bar import SourceBar
 from tui.widgets.status_panel import StatusPanel
 
 # Textual key name → the teleop_twist_keyboard character `robot.teleop.KeyboardTeleop` knows
@@ -121,6 +122,7 @@ class SurveyScreen(Screen[None]):
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
+        yield SourceBar(self.app.backend.config, id="source")
         yield EStopBanner(id="estop-banner")
         with Horizontal(id="top"):
             with Vertical(id="map-box"):

@@ -37,19 +37,11 @@ import pandas as pd
 from pipeline.bagread import WifiScans
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
+from pipeline.options import DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
 from pipeline.trajectory import NS_PER_S, Trajectory
 
-METHODS = ("interp", "nearest", "dtw")
-DEFAULT_MAX_GAP_S = 0.5
 DEFAULT_DTW_BAND_S = 1.0
 MAX_BAND_RETRIES = 4  # band doublings when the warping path runs along a band edge
-# How a scan's single time (its Timestamp and RP pose time) is chosen; "median_seen" is the default.
-SCAN_TIME_RULES = {
-    "median_seen": "median of the per-BSS seen times",
-    "header": "header stamp (scan end)",
-    "mid": "midpoint of scan_start and scan_end",
-}
-DEFAULT_SCAN_TIME = "median_seen"
 REPRESENTATIVE_TIME = SCAN_TIME_RULES[DEFAULT_SCAN_TIME]
 
 

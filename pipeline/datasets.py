@@ -21,8 +21,8 @@ import pandas as pd
 
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
+from pipeline.options import NOT_DETECTED
 
-NOT_DETECTED = 100.0
 X_COLUMN, Y_COLUMN, TIME_COLUMN = "LONGITUDE", "LATITUDE", "TIMESTAMP"
 METADATA_COLUMNS = ("LONGITUDE", "LATITUDE", "ALTITUDE", "FLOOR", "BUILDINGID", "SPACEID",
                     "RELATIVEPOSITION", "USERID", "PHONEID", "TIMESTAMP")

@@ -26,9 +26,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
-
-PAPER_FILL_DBM = -100.0
-NORMS = ("scale", "zscore", "powed", "none")
+from pipeline.options import NORMS, PAPER_FILL_DBM
 
 
 @dataclass(frozen=True)

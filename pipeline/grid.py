@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_CELL_M = 0.33
+from pipeline.options import DEFAULT_CELL_M
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from pipeline.options import PAPER_MAE_M  # noqa: F401  (re-exported)
+
 # The paper's headline numbers (Table "Comparison of different methods", DNN, random split).
 PAPER_RMSE_M = 0.27
-PAPER_MAE_M = 0.19
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-PAPER_HIDDEN: tuple[int, ...] = (256, 128, 32)
+from pipeline.options import PAPER_HIDDEN
 
 
 class PaperDNN(nn.Module):

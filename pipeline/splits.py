@@ -16,9 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import InputError
-
-SPLITS = ("random", "block")
-DEFAULT_BLOCK_M = 1.0
+from pipeline.options import DEFAULT_BLOCK_M, SPLITS
 
 
 @dataclass(frozen=True)

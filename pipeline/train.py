@@ -20,7 +20,6 @@ The best epoch's weights are restored at the end (Keras' `restore_best_weights=T
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -32,69 +31,13 @@ import torch
 from torch import nn
 
 from pipeline.errors import InputError
-from pipeline.features import PAPER_FILL_DBM, fit_spec, match_columns, transform
+from pipeline.features import fit_spec, match_columns, transform
 from pipeline.fingerprints import FingerprintTable
 from pipeline.knn import KNNRegressor
-from pipeline.model import PAPER_HIDDEN, PaperDNN
+from pipeline.model import PaperDNN
 from pipeline.modeldir import Localizer
+from pipeline.options import LOSSES, MODELS, TrainConfig  # noqa: F401  (re-exported: the public names)
 from pipeline.splits import DEFAULT_BLOCK_M, Split, make_split
-
-MODELS = ("dnn", "knn", "wknn")
-LOSSES = ("mse", "mae")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides a trained model (stored in model.json)."""
-
-    model: str = "dnn"  # "dnn" | "knn" | "wknn"
-    hidden: tuple[int, ...] = PAPER_HIDDEN
-    loss: str = "mae"  # see the module docstring
-    epochs: int = 100
-    patience: int = 5
-    min_delta: float = 0.0  # validation-loss improvement that counts (normalised target units)
-    batch_size: int = 32
-    lr: float = 1e-3
-    seed: int = 0
-    val_fraction: float = 0.2  # of the training rows, for early stopping (DNN only)
-    fill_value: float = PAPER_FILL_DBM
-    norm: str = "scale"
-    k: int = 3  # KNN/WKNN neighbours
-    threads: int = 1  # torch CPU threads while training (fixed → reproducible)
-
-    def validate(self) -> None:
-        """Raises InputError on a setting that cannot work."""
-        if self.model not in MODELS:
-            raise InputError(f"unknown model {self.model!r} (choose from {', '.join(MODELS)})")
-        if self.loss not in LOSSES:
-            raise InputError(f"unknown loss {self.loss!r} (choose from {', '.join(LOSSES)})")
-        checks = [
-            (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
-            (self.patience >= 1, f"patience must be >= 1, got {self.patience}"),
-            (self.batch_size >= 1, f"batch size must be >= 1, got {self.batch_size}"),
-            (self.lr > 0, f"learning rate must be positive, got {self.lr}"),
-            (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
-            (self.k >= 1, f"k must be >= 1, got {self.k}"),
-            (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
-            (all(h >= 1 for h in self.hidden) and len(self.hidden) > 0,
-             f"hidden layer sizes must be positive, got {self.hidden}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise InputError(message)
-
-    def to_dict(self) -> dict[str, Any]:
-        data = dataclasses.asdict(self)
-        data["hidden"] = list(self.hidden)
-        return data
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {k: v for k, v in data.items() if k in known}
-        if "hidden" in kwargs:
-            kwargs["hidden"] = tuple(int(h) for h in kwargs["hidden"])
-        return cls(**kwargs)
 
 
 @dataclass(frozen=True)

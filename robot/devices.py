@@ -11,9 +11,10 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-import numpy as np
+if TYPE_CHECKING:  # numpy is imported where scans are made: `doctor` and `--help` start without it
+    import numpy as np
 
 
 # ---------------------------------------------------------------- commands and base
@@ -158,6 +159,12 @@ class WifiScanner(Device, Protocol):
 
 
 # ---------------------------------------------------------------- lidar
+def _no_intensities() -> np.ndarray:
+    import numpy as np
+
+    return np.zeros(0, np.float32)
+
+
 @dataclass(frozen=True, eq=False)
 class LaserScanData:
     """A 360° scan in ROS LaserScan conventions (counter-clockwise, range 0 → inf)."""
@@ -171,7 +178,7 @@ class LaserScanData:
     range_min: float
     range_max: float
     ranges: np.ndarray  # float32, metres, inf = no return
-    intensities: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    intensities: np.ndarray = field(default_factory=_no_intensities)
 
 
 class Lidar(Device, Protocol):

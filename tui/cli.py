@@ -8,28 +8,37 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 import traceback
 from pathlib import Path
-from typing import NoReturn
+from typing import NamedTuple, NoReturn
 
 from pipeline.errors import InputError
 
-# Verb name -> module under tui.commands (the module defines add_parser(subparsers) and run(args)).
-VERBS: dict[str, str] = {
-    "drive": "drive",
-    "simulate": "simulate",
-    "export": "export",
-    "train": "train",
-    "evaluate": "evaluate",
-    "import": "import_dataset",
-    "slam": "slam",
-    "heatmap": "heatmap",
-    "demo": "demo",
-    "locate": "locate",
-    "doctor": "doctor",
-    "recover": "recover",
+
+class Verb(NamedTuple):
+    module: str  # under tui.commands: defines add_parser(subparsers) and run(args)
+    summary: str  # its line in the top-level help (the module registers the same; tested)
+    needs: tuple[str, ...] = ()  # packages it cannot run without that an install may lack
+
+
+# The top-level help is built from this table alone: it imports no verb module (and so no numpy,
+# pandas, torch, matplotlib or textual); a verb's own module is imported only when it is used.
+VERBS: dict[str, Verb] = {
+    "drive": Verb("drive", "the operator TUI: drive, record, export, train (the default verb)", ("textual",)),
+    "simulate": Verb("simulate", "headless survey in the simulator (autopilot covering the room) → bag"),
+    "export": Verb("export", "bag → fingerprint CSV (+aps.csv, survey.json)"),
+    "train": Verb("train", "train a localisation model (paper DNN, KNN, WKNN) from a CSV", ("torch",)),
+    "evaluate": Verb("evaluate", "evaluate a trained model on a fingerprint CSV", ("torch", "matplotlib")),
+    "import": Verb("import_dataset", "public dataset (UJIIndoorLoc/SURIMI CSV) → fingerprint CSV"),
+    "slam": Verb("slam", "refine a bag's trajectory by scan matching; map PGM+YAML+PNG; ATE vs ground truth"),
+    "heatmap": Verb("heatmap", "CSV → PNG heatmap of one AP (or the sample locations)", ("matplotlib",)),
+    "demo": Verb("demo", "simulate → export → train → evaluate → report, headless", ("torch", "matplotlib")),
+    "locate": Verb("locate", "estimate positions from WiFi scans with a trained model", ("torch",)),
+    "doctor": Verb("doctor", "preflight on the robot: ports, permissions, WiFi, gamepad"),
+    "recover": Verb("recover", "make a bag readable again after a crash or power loss"),
 }
 
 EXIT_OK = 0
@@ -64,13 +73,23 @@ def missing_dependency_line(package: str) -> str:
             f"pip install {package}{hint}; `wifi-survey doctor` checks every dependency")
 
 
+def package_available(name: str) -> bool:
+    """Whether `import name` can find the package (without importing it)."""
+    if name in sys.modules:
+        return sys.modules[name] is not None
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The parser with every verb, or only verb `only` (verb modules import numpy/torch/...:
-    a command should not pay for the others at start-up).
+    """The parser of verb `only` (its module imported), or, for the top-level help and a bad verb,
+    every verb from the static table (no verb module imported: start-up stays fast).
 
     Raises:
-        InputError: verb `only` needs a package that is not installed. (Listing every verb
-            leaves such verbs out and names them at the end of the help.)
+        InputError: verb `only` cannot be imported for a missing package. (The top-level help
+            leaves such verbs out and names them at the end.)
     """
     parser = OneLineParser(
         prog="wifi-survey",
@@ -78,21 +97,23 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--config", help="config TOML (default: ~/.config/wifi-survey/config.toml)")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=OneLineParser)
-    unavailable: dict[str, str] = {}
-    for verb, module_name in VERBS.items():
-        if only is not None and verb != only:
-            continue
+    if only is not None:
         try:
-            module = importlib.import_module(f"tui.commands.{module_name}")
+            module = importlib.import_module(f"tui.commands.{VERBS[only].module}")
         except ModuleNotFoundError as exc:
             package = missing_dependency(exc)
             if package is None:
                 raise
-            if only is not None:
-                raise InputError(missing_dependency_line(package)) from None
-            unavailable[verb] = package
-            continue
+            raise InputError(missing_dependency_line(package)) from None
         module.add_parser(sub)
+        return parser
+    unavailable: dict[str, str] = {}
+    for verb, spec in VERBS.items():
+        missing = [p for p in spec.needs if not package_available(p)]
+        if missing:
+            unavailable[verb] = missing[0]
+            continue
+        sub.add_parser(verb, help=spec.summary)
     if unavailable:
         parser.epilog = "unavailable here (a package is missing): " + ", ".join(
             f"{verb} (needs {package})" for verb, package in unavailable.items())

@@ -18,7 +18,8 @@ def run_without_torch(*argv: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.parametrize("argv", [("train", "x.csv"), ("evaluate", "model", "x.csv"), ("locate", "model")])
+@pytest.mark.parametrize("argv", [("train", "x.csv", "-o", "m"), ("evaluate", "model", "x.csv"),
+                                  ("locate", "model")])
 def test_a_verb_that_needs_a_missing_package_says_so_in_one_line(argv: tuple[str, ...]) -> None:
     done = run_without_torch(*argv)
     assert done.returncode == 2

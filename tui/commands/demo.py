@@ -26,8 +26,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pipeline.errors import InputError
 from robot.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
 
@@ -295,6 +293,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _default(o: Any) -> Any:
+    import numpy as np
+
     if isinstance(o, np.generic):
         return o.item()
     return str(o)

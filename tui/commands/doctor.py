@@ -13,9 +13,6 @@ import argparse
 import json
 
 from robot.config import load_config
-from robot.doctor import FAIL, OK, SKIP, WARN, as_json, passed, run_checks
-
-MARKS = {OK: "ok  ", WARN: "warn", FAIL: "FAIL", SKIP: "skip"}
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -26,6 +23,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from robot.doctor import FAIL, OK, SKIP, WARN, as_json, passed, run_checks
+
+    marks = {OK: "ok  ", WARN: "warn", FAIL: "FAIL", SKIP: "skip"}
     config = load_config(getattr(args, "config", None))
     checks = run_checks(config)
     if args.json:
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         width = max(len(c.name) for c in checks)
         for c in checks:
-            print(f"[{MARKS[c.status]}] {c.name:<{width}}  {c.detail}")
+            print(f"[{marks[c.status]}] {c.name:<{width}}  {c.detail}")
             if c.fix and c.status in (FAIL, WARN):
                 print(f"       {'':<{width}}  fix: {c.fix}")
         failed = sum(c.status == FAIL for c in checks)

@@ -13,11 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.evaluate import evaluate, read_truth
-from pipeline.fingerprints import read_csv
-from pipeline.metrics import PAPER_MAE_M
-from pipeline.modeldir import load, update_metrics
-from pipeline.plots import plot_error_cdf, plot_predictions
+from pipeline.options import PAPER_MAE_M
 from tui.commands.train import metrics_lines
 
 
@@ -34,6 +30,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.evaluate import evaluate, read_truth  # torch, pandas: only when evaluating
+    from pipeline.fingerprints import read_csv
+    from pipeline.modeldir import load, update_metrics
+    from pipeline.plots import plot_error_cdf, plot_predictions
+
     localizer = load(args.model)
     table = read_csv(args.csv)
     truth = read_truth(args.csv, len(table))

@@ -14,23 +14,20 @@ import argparse
 import json
 import sys
 
-from pipeline.align import DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
-from pipeline.bagread import pose_source_help
 from pipeline.errors import InputError
-from pipeline.export import export_bag
-from pipeline.grid import DEFAULT_CELL_M
+from pipeline.options import DEFAULT_CELL_M, DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    names = [n for n in pose_source_help() if not n.startswith("topic:")]
     p = subparsers.add_parser("export", help="bag → fingerprint CSV (+aps.csv, survey.json)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="survey bag (rosbag2 directory, or a .db3/.mcap file)")
     p.add_argument("-o", "--output", required=True, help="fingerprint CSV to write")
     p.add_argument("--method", choices=METHODS, default="interp", help="time alignment (default: interp)")
     p.add_argument("--pose-source", default="auto",
-                   help=f"where poses come from: auto (default), {', '.join(names)}, or topic:/NAME (any "
-                   "Odometry/PoseStamped/PoseWithCovarianceStamped topic); docs/pipeline.md lists them")
+                   help="where poses come from: auto (default), a named source (docs/pipeline.md lists "
+                   "them; an unknown name is refused with the list), or topic:/NAME (any "
+                   "Odometry/PoseStamped/PoseWithCovarianceStamped topic)")
     rules = "; ".join(f"{k}: {v}" for k, v in SCAN_TIME_RULES.items())
     p.add_argument("--scan-time", choices=SCAN_TIME_RULES, default=DEFAULT_SCAN_TIME,
                    help=f"the one time of a scan — {rules} (default: {DEFAULT_SCAN_TIME})")
@@ -49,6 +46,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.export import export_bag
+
     if args.max_gap <= 0:
         raise InputError(f"--max-gap must be positive, got {args.max_gap}")
     if args.cell <= 0:

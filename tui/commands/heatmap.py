@@ -13,12 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from pipeline.errors import InputError
-from pipeline.fingerprints import read_csv
-from pipeline.grid import DEFAULT_CELL_M
-from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+from pipeline.options import DEFAULT_CELL_M
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -54,6 +50,11 @@ def _ssid(csv_path: Path, bssid: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pipeline.fingerprints import read_csv
+    from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+
     if args.cell <= 0:
         raise InputError(f"--cell must be positive, got {args.cell}")
     out = Path(args.output)

@@ -13,12 +13,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from pipeline.datasets import NOT_DETECTED, read_public_csv, shared_ap_columns
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, write_csv
+from pipeline.options import NOT_DETECTED
+
+if TYPE_CHECKING:
+    from pipeline.fingerprints import FingerprintTable
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -40,6 +41,10 @@ def _rows_path(csv: Path) -> Path:
 
 
 def _write(table: FingerprintTable, out: Path) -> dict:
+    import numpy as np
+
+    from pipeline.fingerprints import write_csv
+
     write_csv(table, out)
     if len(table.extras.columns):
         table.extras.to_csv(_rows_path(out), index=False)
@@ -50,6 +55,8 @@ def _write(table: FingerprintTable, out: Path) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.datasets import read_public_csv, shared_ap_columns
+
     if (args.test is None) != (args.test_output is None):
         raise InputError("--test and --test-output go together")
     jobs = [(Path(args.file), Path(args.output))]

@@ -16,12 +16,12 @@ import json
 import queue
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
-from pipeline.modeldir import Localizer, load
+
+if TYPE_CHECKING:
+    from pipeline.modeldir import Localizer
 
 NS_PER_S = 1_000_000_000
 
@@ -44,6 +44,8 @@ class Estimate:
 def estimate(localizer: Localizer, index: int, t_s: float, observations: dict[str, float],
              truth: tuple[float, float] | None = None) -> Estimate:
     """Locate one scan ({bssid: dBm}); None position when it holds no AP the model knows."""
+    import numpy as np
+
     pos, known = localizer.predict_scan(observations)
     est = Estimate(index, round(t_s, 3), len(observations), known,
                    None if pos is None else float(pos[0]), None if pos is None else float(pos[1]))
@@ -90,6 +92,8 @@ def _emit(e: Estimate, as_json: bool) -> None:
 
 
 def _summary(estimates: list[Estimate], as_json: bool) -> None:
+    import numpy as np
+
     if as_json:
         return
     located = [e for e in estimates if e.x is not None]
@@ -102,6 +106,8 @@ def _summary(estimates: list[Estimate], as_json: bool) -> None:
 
 def locate_bag(localizer: Localizer, bag_path: str, count: int | None, as_json: bool) -> list[Estimate]:
     """Every scan of a bag (or the first `count`), with the ground truth when the bag has it."""
+    import numpy as np
+
     from pipeline.align import representative_times
     from pipeline.bagread import open_bag, read_ground_truth, read_wifi
 
@@ -211,6 +217,8 @@ def _advance(sim: Any, session: Any, realtime: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.modeldir import load  # torch: only when locating
+
     if args.count is not None and args.count < 1:
         raise InputError(f"--count must be >= 1, got {args.count}")
     localizer = load(args.model)

@@ -14,7 +14,6 @@ import errno
 import json
 
 from pipeline.errors import InputError
-from robot.recorder import recover_bag
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -27,6 +26,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from robot.recorder import recover_bag  # rosbags: only when recovering
+
     try:
         report = recover_bag(args.bag, force=args.force)
     except OSError as exc:  # the original is left untouched; say why in one line

@@ -15,8 +15,7 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from robot.clock import START_TIME_HELP, parse_start_time
-from robot.config import load_config, replace_section
-from robot.recorder import STORAGES
+from robot.config import load_config, replace_section, rules
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -28,7 +27,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="simulator seed (default: [sim] seed)")
     p.add_argument("--out", "-o", required=True, help="bag directory to create (must not exist)")
     p.add_argument("--world", help="world TOML (default: [sim] world, else the packaged office)")
-    p.add_argument("--storage", choices=sorted(STORAGES), default=None,
+    p.add_argument("--storage", choices=sorted(rules()["survey", "storage"].options), default=None,
                    help="bag storage (default: [survey] storage, sqlite3)")
     p.add_argument("--scan-period", type=float, default=None,
                    help="seconds between WiFi scan starts (default: [wifi] period_s; 0 = back to back)")

@@ -17,21 +17,14 @@ import contextlib
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from pipeline import bagread
 from pipeline.errors import BagError, InputError
-from pipeline.slam import tum
-from pipeline.slam.ate import ate
-from pipeline.slam.frontend import SlamParams
-from pipeline.slam.mapio import write_map, write_png
-from pipeline.slam.occupancy import OccupancyGrid
-from pipeline.slam.offline import OfflineResult, iter_scans, laser_mount_of, run_slam
-from pipeline.slam.scan import voxel_filter
-from pipeline.slam.se2 import compose, transform_points
-from pipeline.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from pipeline.slam.occupancy import OccupancyGrid
+    from pipeline.slam.offline import OfflineResult
+    from pipeline.trajectory import Trajectory
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -70,6 +63,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np  # numpy, pandas, rosbags: only when running
+
+    from pipeline.slam import tum
+    from pipeline.slam.frontend import SlamParams
+    from pipeline.slam.mapio import write_map, write_png
+    from pipeline.slam.offline import run_slam
+
     bag_dir = Path(args.bag)
     if not bag_dir.exists():
         raise InputError(f"no such bag: {bag_dir}")
@@ -143,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _imported(args: argparse.Namespace) -> Trajectory:
+    from pipeline import bagread
+    from pipeline.slam import tum
+    from pipeline.trajectory import Trajectory
+
     if args.import_tum:
         return tum.read_tum(args.import_tum)
     with bagread.open_bag(args.import_bag) as other:
@@ -160,6 +164,14 @@ def _imported(args: argparse.Namespace) -> Trajectory:
 
 def _map_at_poses(bag_dir: Path, traj: Trajectory, topic: str) -> OccupancyGrid | None:
     """Mapping with known poses: every scan inserted at the trajectory's pose (None: no scans)."""
+    import numpy as np
+
+    from pipeline import bagread
+    from pipeline.slam.frontend import SlamParams
+    from pipeline.slam.offline import iter_scans, laser_mount_of
+    from pipeline.slam.scan import voxel_filter
+    from pipeline.slam.se2 import compose, transform_points
+
     params = SlamParams.offline()
     grid = params.new_grid()
     with bagread.open_bag(bag_dir) as bag:
@@ -181,6 +193,9 @@ def _ate_table(
     bag_dir: Path, traj: Trajectory, result: OfflineResult | None
 ) -> tuple[dict[str, Any], Trajectory | None, dict[str, Trajectory]]:
     """ATE of each pose source against /sim/ground_truth (empty when the bag has none)."""
+    from pipeline import bagread
+    from pipeline.slam.ate import ate
+
     others: dict[str, Trajectory] = {}
     with bagread.open_bag(bag_dir) as bag:
         truth = bagread.read_ground_truth(bag)

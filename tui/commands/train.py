@@ -10,16 +10,22 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
-from pipeline.evaluate import holdout_experiment, read_truth
-from pipeline.features import NORMS, PAPER_FILL_DBM
-from pipeline.fingerprints import read_csv
-from pipeline.model import PAPER_HIDDEN
-from pipeline.modeldir import save
-from pipeline.splits import DEFAULT_BLOCK_M, SPLITS
-from pipeline.train import LOSSES, MODELS, EpochInfo, TrainConfig
+from pipeline.options import (
+    DEFAULT_BLOCK_M,
+    LOSSES,
+    MODELS,
+    NORMS,
+    PAPER_FILL_DBM,
+    PAPER_HIDDEN,
+    SPLITS,
+    TrainConfig,
+)
+
+if TYPE_CHECKING:
+    from pipeline.train import EpochInfo
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -84,6 +90,10 @@ def metrics_lines(result: dict[str, Any]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.evaluate import holdout_experiment, read_truth  # torch: only when training
+    from pipeline.fingerprints import read_csv
+    from pipeline.modeldir import save
+
     config = config_from_args(args)
     if not 0 <= args.test_fraction < 1:
         raise InputError(f"--test-fraction must be in [0, 1), got {args.test_fraction}")

@@ -331,13 +331,13 @@ def not_understood_error(stdout: str, parsed: ParsedScan, iw_path: str, iface: s
     """The failure of a scan whose output could not be read (never recorded as an empty scan)."""
     if parsed.entries:
         entries = f"{parsed.entries} BSS entr{'y' if parsed.entries == 1 else 'ies'}"
-        what = f"{entries}, none with a frequency and signal"
+        what = f"{entries}, none with a frequency and signal we can read"
     else:
         first = next(line for line in stdout.splitlines() if line.strip())
-        what = f"no BSS entry (it starts {sanitize_for_terminal(first.strip(), max_len=40)!r})"
+        what = f"no BSS entry in it (it starts {sanitize_for_terminal(first.strip(), max_len=40)!r})"
     return WifiScanError(
         "unparsed",
-        f"iw output not understood: {what} we can read; nothing recorded. "
+        f"iw output not understood: {what}; nothing recorded. "
         f"Save `{iw_path} dev {iface} scan dump` to a file and report it with `iw --version`",
     )
 

@@ -111,7 +111,9 @@ def _config_cases(ws: Workspace) -> list[Case]:
     latin1.write_bytes(b'[survey]\nbag_dir = "/tmp/caf\xe9"\n')
     out.append(Case("config_not_utf8", ["--config", str(latin1), "simulate", "--duration", "1",
                                         "--out", str(base / "bag_latin1")], outputs=[base / "bag_latin1"]))
-    out.append(Case("config_is_a_directory", ["--config", str(base), "simulate", "--duration", "1",
+    a_dir = ws.path("configs_parsers/config_dir/config.toml")  # a directory named like the file
+    a_dir.mkdir(exist_ok=True)
+    out.append(Case("config_is_a_directory", ["--config", str(a_dir), "simulate", "--duration", "1",
                                               "--out", str(base / "bag_dir")], outputs=[base / "bag_dir"]))
     # The same file refused by the other verbs that read it.
     bad = base / "bad00.toml"
@@ -218,7 +220,8 @@ def _iw_cases(ws: Workspace) -> list[Case]:
     aborted = base / "aborted.txt"
     aborted.write_text("scan aborted!\n", encoding="utf-8")
     cfg = _locate_config(base, "aborted", _fake_iw(_dir(base, "aborted"), aborted))
-    out.append(Case("iw_always_aborted", _locate(cfg, ws, "1", "--timeout", "3"),
+    # Retried with backoff for 3.1 s (research/hardware.md §3.3), then reported: wait past that.
+    out.append(Case("iw_always_aborted", _locate(cfg, ws, "1", "--timeout", "8"),
                     check=_error_names("scan aborted"), timeout_s=90))
     return out
 

@@ -60,8 +60,10 @@ def test_the_second_script_installs_nothing_and_says_nothing(venv: Path, order: 
     assert first.returncode == 0, first.stderr
     installs = pip_calls(venv)
     assert any("install -e" in c and c.endswith("[test]") for c in installs), installs
-    assert first.stderr.splitlines() == [f"setting up {venv} (first run: a few minutes; log: {venv}/install.log)"]
-    assert "pip noise" not in first.stdout + first.stderr and "pip noise" in (venv / "install.log").read_text()
+    notice = f"setting up {venv} (first run: a few minutes; log: {venv}/install.log)"
+    assert first.stderr.splitlines() == [notice]
+    assert "pip noise" not in first.stdout + first.stderr
+    assert "pip noise" in (venv / "install.log").read_text()
     for script in (order[1], order[0], order[1]):
         again = run(script, venv, "--help")
         assert again.returncode == 0 and again.stderr == "" and pip_calls(venv) == [], (script, again.stderr)

@@ -32,9 +32,8 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
+from pipeline.options import NORMS, PAPER_FILL_DBM
 
-PAPER_FILL_DBM = -100.0
-NORMS = ("scale", "zscore", "powed", "exponential", "none")
 EXPONENTIAL_ALPHA_DB = 24.0  # Torres-Sospedra et al.'s alpha
 
 

@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from sklearn.metrics import pairwise_distances
 
+from pipeline.options import METRICS  # the names --help shows (torch-free)
+
 WEIGHT_EPS = 1e-6  # feature units; keeps an exact match finite in WKNN
 SMALL_BATCH = 64
-METRICS = ("euclidean", "manhattan", "braycurtis")
 
 
 @dataclass

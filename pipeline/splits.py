@@ -24,11 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.options import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OPTIMISTIC_SPLITS, SPLITS  # noqa: F401  (re-exported)
 
-SPLITS = ("block", "location", "session", "random")
-OPTIMISTIC_SPLITS = ("random",)
-DEFAULT_SPLIT = "block"
-DEFAULT_BLOCK_M = 1.0
 LOCATION_ROUND_M = 0.01
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -43,90 +42,18 @@ from torch import nn
 
 from pipeline.errors import InputError
 from pipeline.estimators import DNNPart, KNNPart, Part, PerPlacePart, PlaceModel
-from pipeline.features import PAPER_FILL_DBM, FeatureSpec, fit_spec, match_columns, transform, with_norm
+from pipeline.features import FeatureSpec, fit_spec, match_columns, transform, with_norm
 from pipeline.fingerprints import FingerprintTable
 from pipeline.floors import Places, places_of
-from pipeline.knn import METRICS, KNNRegressor
-from pipeline.model import PAPER_HIDDEN, PaperDNN
+from pipeline.knn import KNNRegressor
+from pipeline.model import PaperDNN
 from pipeline.modeldir import Localizer
+from pipeline.options import LOSSES, MODELS, TrainConfig  # noqa: F401  (re-exported: the public names)
 from pipeline.splits import DEFAULT_BLOCK_M, Split, group_split, location_labels, make_split
 
-MODELS = ("auto", "dnn", "knn", "wknn")
-LOSSES = ("mse", "mae")
 # The floor/building vote of models that are not tuned (dnn, knn, wknn): a WKNN vote of 5.
 DEFAULT_PLACE_VOTE = {"norm": "scale", "metric": "euclidean", "k": 5, "weighted": True}
 Progress = Callable[[str, float], None]  # (what is being done, fraction of the whole done)
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides a trained model (stored in model.json)."""
-
-    model: str = "auto"  # "auto" | "dnn" | "knn" | "wknn"
-    hidden: tuple[int, ...] = PAPER_HIDDEN
-    loss: str = "mae"  # see the module docstring
-    epochs: int = 100
-    patience: int = 5
-    min_delta: float = 0.0  # validation-loss improvement that counts (normalised target units)
-    batch_size: int = 32
-    lr: float = 1e-3
-    seed: int = 0
-    val_fraction: float = 0.2  # of the training rows, for early stopping (DNN only)
-    fill_value: float = PAPER_FILL_DBM
-    norm: str = "scale"
-    k: int = 3  # KNN/WKNN neighbours
-    metric: str = "euclidean"  # KNN/WKNN distance (pipeline.knn.METRICS)
-    threads: int = 1  # torch CPU threads while training (fixed → reproducible)
-    ensemble: int = 1  # DNN: networks trained with seeds seed, seed+1, … and averaged
-    ap_dropout: float = 0.0  # DNN: probability of hiding a heard AP of a training sample
-    fixed_epochs: int = 0  # DNN: > 0 → train on every row for exactly this many epochs
-    folds: int = 5  # auto: grouped cross-validation folds
-    cv_split: str = "block"  # auto: what the folds keep together (block | location | session)
-    block_m: float = DEFAULT_BLOCK_M  # auto: block edge of the folds and of the DNN's validation
-
-    def validate(self) -> None:
-        """Raises InputError on a setting that cannot work."""
-        if self.model not in MODELS:
-            raise InputError(f"unknown model {self.model!r} (choose from {', '.join(MODELS)})")
-        if self.loss not in LOSSES:
-            raise InputError(f"unknown loss {self.loss!r} (choose from {', '.join(LOSSES)})")
-        checks = [
-            (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
-            (self.patience >= 1, f"patience must be >= 1, got {self.patience}"),
-            (self.batch_size >= 1, f"batch size must be >= 1, got {self.batch_size}"),
-            (self.lr > 0, f"learning rate must be positive, got {self.lr}"),
-            (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
-            (self.k >= 1, f"k must be >= 1, got {self.k}"),
-            (self.metric in METRICS, f"unknown distance {self.metric!r} (choose from {', '.join(METRICS)})"),
-            (self.ensemble >= 1, f"ensemble must be >= 1, got {self.ensemble}"),
-            (0 <= self.ap_dropout < 1, f"AP dropout must be in [0, 1), got {self.ap_dropout}"),
-            (self.fixed_epochs >= 0, f"fixed epochs must be >= 0, got {self.fixed_epochs}"),
-            (self.folds >= 2, f"folds must be >= 2, got {self.folds}"),
-            (self.cv_split in ("block", "location", "session"),
-             f"cross-validation groups must be block, location or session, got {self.cv_split!r}"),
-            (math.isfinite(self.block_m) and self.block_m > 0,
-             f"block size must be positive, got {self.block_m}"),
-            (math.isfinite(self.lr), f"learning rate must be finite, got {self.lr}"),
-            (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
-            (all(h >= 1 for h in self.hidden) and len(self.hidden) > 0,
-             f"hidden layer sizes must be positive, got {self.hidden}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise InputError(message)
-
-    def to_dict(self) -> dict[str, Any]:
-        data = dataclasses.asdict(self)
-        data["hidden"] = list(self.hidden)
-        return data
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {k: v for k, v in data.items() if k in known}
-        if "hidden" in kwargs:
-            kwargs["hidden"] = tuple(int(h) for h in kwargs["hidden"])
-        return cls(**kwargs)
 
 
 @dataclass(frozen=True)

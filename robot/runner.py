@@ -24,7 +24,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from robot.clock import SimClock
+from robot.clock import SIM_EPOCH_NS, SimClock
 from robot.config import Config
 from robot.recorder import bag_size
 from robot.safety import install_exit_stops
@@ -246,6 +246,7 @@ class SurveyResult:
     events: tuple[str, ...] = field(default_factory=tuple)
     floor: int | None = None  # the floor label the survey recorded ([survey] floor), None = not set
     building: str | None = None
+    start_ns: int = SIM_EPOCH_NS  # the simulated clock's start (the bag's first stamps)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -273,10 +274,13 @@ def headless_survey(
     out: str | Path,
     world: Any = None,
     on_progress: Callable[[float], None] | None = None,
+    start_ns: int = SIM_EPOCH_NS,
 ) -> SurveyResult:
     """Drive the simulator's autopilot survey for `duration_s` simulated seconds into bag `out`.
 
-    Deterministic for `config.sim.seed`: same seed, same bag bytes.
+    Deterministic for `config.sim.seed` and `start_ns` (the simulated clock's start, ns since the
+    Unix epoch): same seed and start, same bag bytes; another start shifts every stamp by as much
+    and changes nothing else.
     """
     from robot.autopilot import ROBOT_RADIUS_M, Autopilot
     from robot.factory import build_session, load_sim_world
@@ -286,7 +290,8 @@ def headless_survey(
         raise InputError(f"{out} exists already; not overwriting")
     world = load_sim_world(config) if world is None else world
     events: list[str] = []
-    parts = build_session(config, SimClock(), lambda e: events.append(f"{e.level}:{e.kind}:{e.text}"), world)
+    parts = build_session(config, SimClock(start_ns),
+                          lambda e: events.append(f"{e.level}:{e.kind}:{e.text}"), world)
     session, sim, clock = parts.session, parts.sim, parts.clock
     poly = np.asarray(world.survey_area, dtype=float)
     spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=config.survey.cell_size_m)
@@ -346,4 +351,5 @@ def headless_survey(
         events=tuple(events),
         floor=stats.floor,
         building=stats.building,
+        start_ns=start_ns,
     )

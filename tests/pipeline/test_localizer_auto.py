@@ -162,7 +162,8 @@ def test_auto_is_deterministic_stores_its_candidates_and_round_trips(tmp_path) -
     assert scores == sorted(scores) and sum(c["chosen"] for c in sel["candidates"]) == 1
     assert sel["candidates"][0]["chosen"] and sel["chosen"] == sel["candidates"][0]["candidate"]
     families = {c["family"] for c in sel["candidates"]}
-    assert {"knn", "dnn", "gp", "blend"} <= families and sel["cv"]["groups"] == "block"
+    assert {"knn", "dnn", "gp", "blend"} <= families
+    assert sel["cv"]["groups"] == "block + pass"  # a continuous survey: its passes are folds too
     save(a, tmp_path / "m")
     frame = pd.read_csv(tmp_path / "m" / CANDIDATES_CSV)
     assert list(frame.columns[:4]) == ["candidate", "family", "score_m", "cv_mean_m"]
@@ -199,3 +200,14 @@ def test_gp_radio_map_interpolates_a_smooth_field_and_round_trips() -> None:
     store = Store()
     again = part_from_json(part.to_json(store), base, store)
     np.testing.assert_array_equal(part.predict_rssi(rssi[150:]), again.predict_rssi(rssi[150:]))
+
+
+def test_continuous_surveys_are_told_from_repeated_scans() -> None:
+    from pipeline.auto import is_continuous_survey, pass_labels
+
+    survey = synthetic_table(120, 6, seed=3, path="lawnmower")
+    public = repeated_scans(10, 12)
+    assert is_continuous_survey(survey.timestamp, survey.xy)
+    assert not is_continuous_survey(public.timestamp, public.xy)
+    passes = pass_labels(survey.timestamp)
+    assert passes[0] == 0 and passes[-1] == 3 and np.all(np.diff(passes) >= 0)  # 120 s in 30 s stretches

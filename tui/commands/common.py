@@ -10,11 +10,12 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.modeldir import json_safe
 
 
 def print_json(data: Any, out: Any = None) -> None:
     """`data` as strictly valid JSON (a non-finite number becomes null, never a bare NaN)."""
+    from pipeline.modeldir import json_safe
+
     out = out if out is not None else sys.stdout
     out.write(json.dumps(json_safe(data), indent=2, allow_nan=False, default=str) + "\n")
 

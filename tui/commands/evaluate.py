@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.metrics import PAPER_MAE_M
+from pipeline.options import PAPER_MAE_M
 from tui.commands.common import print_json
 from tui.commands.train import metrics_lines
 

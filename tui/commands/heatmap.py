@@ -17,15 +17,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, read_csv, rows_path
-from pipeline.floors import floor_file_name, parse_floor, read_row_floors
-from pipeline.grid import DEFAULT_CELL_M
-from pipeline.heatmap import ap_counts, render_heatmap, render_locations, resolve_ap
+from pipeline.options import DEFAULT_CELL_M
+
+if TYPE_CHECKING:
+    from pipeline.fingerprints import FingerprintTable
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -66,6 +64,9 @@ def _ssid(csv_path: Path, bssid: str) -> str:
 def floor_jobs(table: FingerprintTable, csv: Path, out: Path, floor: str | None
                ) -> list[tuple[Path, FingerprintTable, int | None]]:
     """(PNG, rows, floor) to draw: the whole table, the --floor one, or one per floor."""
+    from pipeline.fingerprints import rows_path
+    from pipeline.floors import floor_file_name, parse_floor, read_row_floors
+
     floors = read_row_floors(csv, len(table))
     if floor is not None:
         wanted = parse_floor(floor, "--floor")
@@ -84,6 +85,10 @@ def floor_jobs(table: FingerprintTable, csv: Path, out: Path, floor: str | None
 
 def _draw(args: argparse.Namespace, table: FingerprintTable, out: Path, bssid: str | None,
           floor: int | None) -> dict[str, Any]:
+    import numpy as np
+
+    from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+
     label = f"floor {floor}" if floor is not None else ""
     if args.locations:
         render_locations(table, out, cell=args.cell, occupancy=args.map, label=label)
@@ -112,6 +117,10 @@ def _line(info: dict[str, Any], cell: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+
+    from pipeline.fingerprints import read_csv
+    from pipeline.heatmap import ap_counts, resolve_ap
+
     if args.cell <= 0:
         raise InputError(f"--cell must be positive, got {args.cell}")
     csv, out = Path(args.csv), Path(args.output)

@@ -15,13 +15,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from pipeline.datasets import NOT_DETECTED, read_public_csv, shared_ap_columns
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable, rows_path, write_csv
-from pipeline.floors import RowFloors, describe_floors
+from pipeline.options import NOT_DETECTED
+
+if TYPE_CHECKING:
+    from pipeline.fingerprints import FingerprintTable
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -39,6 +39,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _write(table: FingerprintTable, out: Path) -> dict:
+    import numpy as np
+
+    from pipeline.fingerprints import rows_path, write_csv
+    from pipeline.floors import RowFloors
+
     write_csv(table, out)
     if len(table.extras.columns):
         table.extras.to_csv(rows_path(out), index=False)
@@ -51,6 +56,10 @@ def _write(table: FingerprintTable, out: Path) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.datasets import read_public_csv, shared_ap_columns
+    from pipeline.fingerprints import rows_path
+    from pipeline.floors import describe_floors
+
     if (args.test is None) != (args.test_output is None):
         raise InputError("--test and --test-output go together")
     jobs = [(Path(args.file), Path(args.output))]

@@ -16,13 +16,12 @@ import json
 import queue
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
-from pipeline.modeldir import Localizer, load
-from pipeline.text import sanitize_for_terminal
+
+if TYPE_CHECKING:
+    from pipeline.modeldir import Localizer
 
 NS_PER_S = 1_000_000_000
 
@@ -47,6 +46,8 @@ class Estimate:
 def estimate(localizer: Localizer, index: int, t_s: float, observations: dict[str, float],
              truth: tuple[float, float] | None = None) -> Estimate:
     """Locate one scan ({bssid: dBm}); None position when it holds no AP the model knows."""
+    import numpy as np
+
     pred, known = localizer.predict_scan_full(observations)
     pos = None if pred is None else pred.xy[0]
     est = Estimate(index, round(t_s, 3), len(observations), known,
@@ -68,6 +69,8 @@ def format_estimate(e: Estimate) -> str:
         return f"{head}  → no AP known to the model: no estimate"
     line = f"{head}  → x {e.x:7.2f}  y {e.y:7.2f} m"
     if e.building is not None:
+        from pipeline.text import sanitize_for_terminal
+
         line += f"  building {sanitize_for_terminal(e.building, 40)}"
     if e.floor is not None:
         line += f"  floor {e.floor}"
@@ -102,6 +105,8 @@ def _emit(e: Estimate, as_json: bool) -> None:
 
 
 def _summary(estimates: list[Estimate], as_json: bool) -> None:
+    import numpy as np
+
     if as_json:
         return
     located = [e for e in estimates if e.x is not None]
@@ -114,6 +119,8 @@ def _summary(estimates: list[Estimate], as_json: bool) -> None:
 
 def locate_bag(localizer: Localizer, bag_path: str, count: int | None, as_json: bool) -> list[Estimate]:
     """Every scan of a bag (or the first `count`), with the ground truth when the bag has it."""
+    import numpy as np
+
     from pipeline.align import representative_times
     from pipeline.bagread import open_bag, read_ground_truth, read_wifi
 
@@ -179,8 +186,10 @@ def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, t
                 scan, truth = scans.get(timeout=0 if sim is not None else timeout_s)
             except queue.Empty:
                 if sim is None or idle_s > timeout_s:
+                    link = devices.wifi.link()
+                    why = f" ({link.detail})" if link.state.value in ("failed", "stale") else ""
                     raise InputError(
-                        f"no WiFi scan within {timeout_s:g} s from {devices.wifi.name}") from None
+                        f"no WiFi scan within {timeout_s:g} s from {devices.wifi.name}{why}") from None
                 continue
             idle_s = 0.0
             if t0 is None:
@@ -221,6 +230,8 @@ def _advance(sim: Any, session: Any, realtime: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.modeldir import load  # torch: only when locating
+
     if args.count is not None and args.count < 1:
         raise InputError(f"--count must be >= 1, got {args.count}")
     localizer = load(args.model)

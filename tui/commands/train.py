@@ -18,13 +18,21 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.features import NORMS, PAPER_FILL_DBM
-from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OPTIMISTIC_SPLITS, SPLITS
-from pipeline.train import LOSSES, MODELS, TrainConfig
+from pipeline.options import (
+    DEFAULT_BLOCK_M,
+    DEFAULT_SPLIT,
+    LOSSES,
+    METRICS,
+    MODELS,
+    NORMS,
+    OPTIMISTIC_SPLITS,
+    PAPER_FILL_DBM,
+    SPLITS,
+    TrainConfig,
+)
 from tui.commands.common import check_new_output, print_json, rich_progress
 
 PAPER_HIDDEN_TEXT = "256,128,32"
-METRIC_CHOICES = ("euclidean", "manhattan", "braycurtis")
 CANDIDATE_LINES = 8
 
 
@@ -110,7 +118,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--norm", choices=NORMS, default=d.norm, help=f"dnn/knn input normalisation ({d.norm})")
     p.add_argument(
-        "--metric", choices=METRIC_CHOICES, default=d.metric, help=f"knn/wknn distance ({d.metric})"
+        "--metric", choices=METRICS, default=d.metric, help=f"knn/wknn distance ({d.metric})"
     )
     p.add_argument("--fill", type=float, default=PAPER_FILL_DBM, help="dBm for unheard APs (default: -100)")
     p.add_argument("-k", "--k", type=int, default=d.k, help=f"neighbours for knn/wknn ({d.k})")

@@ -35,7 +35,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 
-from pipeline import schema
+from pipeline import limits, schema
 from pipeline.errors import BagError
 from pipeline.trajectory import NS_PER_S, Trajectory, compose, invert, yaw_from_quaternion
 
@@ -314,6 +314,23 @@ def _ns(t: Any) -> int:
     return int(t.sec) * NS_PER_S + int(t.nanosec)
 
 
+# What `WifiScans.from_records` leaves out (counts in `WifiScans.excluded`, survey.json's
+# "excluded_values" beside the trajectory's "poses").
+EXCLUDED_KEYS = ("scans_stamp", "observations_rssi", "observations_frequency")
+
+
+def excluded_note(excluded: dict[str, int]) -> str:
+    """One line for the counts of `WifiScans.excluded` (and "poses"), naming the valid ranges."""
+    what = {
+        "scans_stamp": f"scan(s) stamped outside {limits.TIMESTAMP.describe()}",
+        "observations_rssi": f"observation(s) with RSSI outside {limits.RECORDED_RSSI.describe()}",
+        "observations_frequency": f"observation(s) with a frequency outside {limits.FREQUENCY.describe()}",
+        "poses": f"pose sample(s) outside {limits.COORDINATE.describe()} or not finite",
+    }
+    parts = [f"{n} {what[k]}" for k, n in excluded.items() if n]
+    return "excluded as impossible (docs/pipeline.md, Valid ranges): " + ", ".join(parts)
+
+
 @dataclass(frozen=True, eq=False)
 class WifiScans:
     """All WiFi scans of a survey, columnar.
@@ -338,6 +355,7 @@ class WifiScans:
     ssids: tuple[str, ...]
     backends: tuple[str, ...] = ()
     notes: tuple[str, ...] = field(default=())
+    excluded: dict[str, int] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
@@ -355,19 +373,33 @@ class WifiScans:
         """Build from (stamp_ns, start_ns, end_ns, [(bssid, ssid, freq_mhz, rssi_dbm, seen_ns), ...]).
 
         A BSS listed twice in one scan keeps its latest observation; `seen_ns` <= 0 (unknown)
-        becomes the scan end.
+        becomes the scan end. Impossible values (`pipeline.limits`: a scan stamped before the
+        epoch, an RSSI outside RECORDED_RSSI, a frequency in no WiFi band) are left out and
+        counted in `excluded` ({"scans_stamp", "observations_rssi", "observations_frequency"})
+        and a note.
         """
         stamp, start, end = [], [], []
         o_scan, o_bss, o_ssid, o_freq, o_rssi, o_seen = [], [], [], [], [], []
         bss_index: dict[str, int] = {}
         ssid_index: dict[str, int] = {}
         unknown_seen = 0
-        for i, (t, t0, t1, bss) in enumerate(scans):
+        excluded = dict.fromkeys(EXCLUDED_KEYS, 0)
+        for t, t0, t1, bss in scans:
+            if not all(limits.TIMESTAMP.contains(v / NS_PER_S) for v in (t, t0, t1)):
+                excluded["scans_stamp"] += 1
+                continue
+            i = len(stamp)
             stamp.append(int(t))
             start.append(int(t0))
             end.append(int(t1))
             latest: dict[str, tuple[str, int, float, int]] = {}
             for bssid, ssid, freq, rssi, seen in bss:
+                if not limits.RECORDED_RSSI.contains(rssi):
+                    excluded["observations_rssi"] += 1
+                    continue
+                if not limits.FREQUENCY.contains(freq):
+                    excluded["observations_frequency"] += 1
+                    continue
                 bssid = bssid.lower()
                 seen = int(seen)
                 if seen <= 0:
@@ -384,6 +416,8 @@ class WifiScans:
                 o_seen.append(seen)
         notes = (f"{unknown_seen} observation(s) without a seen time: used the scan end",) \
             if unknown_seen else ()
+        if any(excluded.values()):
+            notes += (excluded_note(excluded),)
         return cls(
             np.asarray(stamp, dtype=np.int64),
             np.asarray(start, dtype=np.int64),
@@ -398,6 +432,7 @@ class WifiScans:
             tuple(ssid_index),
             tuple(backends),
             notes,
+            excluded,
         )
 
     def frame(self) -> pd.DataFrame:
@@ -438,7 +473,10 @@ def read_wifi(bag: Bag, topic: str = WIFI_TOPIC) -> WifiScans:
     if not records:
         raise BagError(f"bag {bag.path}: {topic} has no messages")
     records.sort(key=lambda r: r[0])
-    return WifiScans.from_records(records, tuple(sorted(backends)))
+    scans = WifiScans.from_records(records, tuple(sorted(backends)))
+    if scans.n_obs == 0 and any(scans.excluded.values()):
+        raise BagError(f"bag {bag.path}: no usable WiFi observation on {topic}; {scans.notes[-1]}")
+    return scans
 
 
 # --- fast CDR decoding of poses, tf and WiFi scans --------------------------------------------
@@ -687,8 +725,26 @@ def read_trajectory(bag: Bag, source: str = "auto") -> Trajectory:
     """The trajectory of `base_link` from a named pose source (see `pose_source_names`).
 
     "auto" tries the registered sources by rank and returns the first available; the error
-    lists why each one was not.
+    lists why each one was not. Pose samples with impossible values are left out (counted in
+    `excluded_poses` and a note; see `without_impossible_poses`).
     """
+    return without_impossible_poses(_pose_source_trajectory(bag, source))
+
+
+def without_impossible_poses(traj: Trajectory) -> Trajectory:
+    """`traj` without samples whose x/y are outside `limits.COORDINATE` or not finite, whose yaw is
+    not finite or whose stamp is before the epoch (a pose source's NaN after a SLAM failure, a
+    garbage foreign message): interpolating across them would label fingerprints with them."""
+    ok = (limits.COORDINATE.ok(traj.x) & limits.COORDINATE.ok(traj.y) & np.isfinite(traj.yaw)
+          & (traj.stamps >= 0))
+    if ok.all():
+        return traj
+    n = int((~ok).sum())
+    return Trajectory(traj.stamps[ok], traj.x[ok], traj.y[ok], traj.yaw[ok], traj.frame, traj.source,
+                      (*traj.notes, excluded_note({"poses": n})), excluded_poses=traj.excluded_poses + n)
+
+
+def _pose_source_trajectory(bag: Bag, source: str) -> Trajectory:
     _load_pose_source_modules()
     if source.startswith("topic:"):
         return pose_topic(bag, source.split(":", 1)[1])

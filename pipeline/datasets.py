@@ -19,24 +19,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pipeline import limits
 from pipeline.errors import InputError
-from pipeline.fingerprints import FingerprintTable
+from pipeline.fingerprints import FingerprintTable, read_frame
 
 NOT_DETECTED = 100.0
 X_COLUMN, Y_COLUMN, TIME_COLUMN = "LONGITUDE", "LATITUDE", "TIMESTAMP"
 METADATA_COLUMNS = ("LONGITUDE", "LATITUDE", "ALTITUDE", "FLOOR", "BUILDINGID", "SPACEID",
                     "RELATIVEPOSITION", "USERID", "PHONEID", "TIMESTAMP")
-
-
-def _read_frame(path: Path, nrows: int | None = None) -> pd.DataFrame:
-    if not path.exists():
-        raise InputError(f"no such file: {path}")
-    if path.is_dir():
-        raise InputError(f"expected a CSV file, got a directory: {path}")
-    try:
-        return pd.read_csv(path, nrows=nrows)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
 
 
 def ap_columns_of(frame: pd.DataFrame) -> list[str]:
@@ -57,11 +47,14 @@ def read_public_csv(
             file's columns); APs the file lacks are all-NaN. Default: the file's own AP columns.
 
     Raises:
-        InputError: missing file, no LONGITUDE/LATITUDE columns, no AP column, non-numeric RSSI.
+        InputError: missing file, no LONGITUDE/LATITUDE columns, no AP column, a repeated
+            column or one that is no AP name, non-numeric RSSI, a value outside
+            `pipeline.limits` (the message names its row and column).
     """
     path = Path(path)
-    frame = _read_frame(path)
-    frame.columns = [str(c).strip() for c in frame.columns]
+    frame, raw_header = read_frame(path)
+    frame.columns = [str(c).strip() for c in raw_header]
+    limits.check_unique(str(path), list(frame.columns))
     upper = {c.upper(): c for c in frame.columns}
     missing = [c for c in (X_COLUMN, Y_COLUMN) if c not in upper]
     if missing:
@@ -70,6 +63,7 @@ def read_public_csv(
             f"has {', '.join(frame.columns[:6])}{', …' if len(frame.columns) > 6 else ''})"
         )
     own_aps = ap_columns_of(frame)
+    limits.check_ap_names(str(path), own_aps)
     wanted = own_aps if ap_columns is None else list(ap_columns)
     if not wanted:
         raise InputError(f"{path}: no AP columns besides the metadata columns")
@@ -79,17 +73,17 @@ def read_public_csv(
         values = frame[present].apply(pd.to_numeric, errors="raise").to_numpy(float, copy=True)
     except (ValueError, TypeError) as exc:
         raise InputError(f"{path}: non-numeric values ({str(exc).splitlines()[0]})") from None
-    if np.isnan(pos).any():
-        bad = int(np.isnan(pos).any(axis=1).sum())
-        raise InputError(f"{path}: empty LONGITUDE/LATITUDE values in {bad} row(s)")
+    xy_names = [upper[X_COLUMN], upper[Y_COLUMN]]
+    limits.check_columns(str(path), xy_names, pos, limits.COORDINATE)
+    limits.check_span(str(path), xy_names, pos)
     values[values == not_detected] = np.nan
+    limits.check_columns(str(path), present, values, limits.RSSI, empty_ok=True)
     rssi = np.full((len(frame), len(wanted)), np.nan)
     col = {c: j for j, c in enumerate(wanted)}
     rssi[:, [col[c] for c in present]] = values
     if TIME_COLUMN in upper:
         stamps = pd.to_numeric(frame[upper[TIME_COLUMN]], errors="coerce").to_numpy(float)
-        if np.isnan(stamps).any():
-            raise InputError(f"{path}: non-numeric TIMESTAMP values")
+        limits.check_columns(str(path), [upper[TIME_COLUMN]], stamps[:, None], limits.TIMESTAMP)
     else:
         stamps = np.arange(len(frame), dtype=float)
     extras = pd.DataFrame(
@@ -104,7 +98,7 @@ def shared_ap_columns(*paths: str | Path) -> list[str]:
     out: list[str] = []
     seen: set[str] = set()
     for p in paths:
-        frame = _read_frame(Path(p), nrows=0)
+        frame, _ = read_frame(Path(p), nrows=0)
         for c in ap_columns_of(frame.rename(columns=lambda s: str(s).strip())):
             if c not in seen:
                 seen.add(c)

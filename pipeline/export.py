@@ -5,8 +5,10 @@ Files written for `-o DIR/NAME.csv` (`sidecar_paths` is the one place that names
 * `NAME.csv` — exactly the paper's table via `pipeline.fingerprints.write_csv`: one row per
   kept WiFi scan, `Timestamp` = the scan's representative time (default: the median of its
   per-BSS seen times), BSSID columns in first-heard order.
-* `aps.csv` — one row per AP of the CSV: bssid, ssid, frequency_mhz, channel, times_seen (rows
-  it was heard in), first_seen/last_seen (epoch s), mean/min/max RSSI (dBm).
+* `aps.csv` — one row per AP of the CSV: bssid, ssid (escaped as iw does, `pipeline.text.escape_ssid`:
+  no control byte, no spreadsheet formula; `unescape_ssid` gives it back), frequency_mhz,
+  channel, times_seen (rows it was heard in), first_seen/last_seen (epoch s), mean/min/max RSSI
+  (dBm).
 * `survey.json` — source bag, durations, area covered (cells of `pipeline.grid` with a sample ×
   cell area), RP count, RP/m², RP/s, alignment method, pose source, dropped scans, residuals,
   and the label error against /sim/ground_truth when the bag has it.
@@ -24,7 +26,6 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import json
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pipeline import strict_json
 from pipeline.align import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_SCAN_TIME,
@@ -41,11 +43,12 @@ from pipeline.align import (
     align,
     label_error,
 )
-from pipeline.bagread import open_bag, read_ground_truth, read_trajectory, read_wifi
+from pipeline.bagread import EXCLUDED_KEYS, open_bag, read_ground_truth, read_trajectory, read_wifi
 from pipeline.channels import channel_of
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable, write_csv
 from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean
+from pipeline.text import escape_ssid
 from pipeline.trajectory import NS_PER_S
 
 APS_NAME = "aps.csv"
@@ -95,7 +98,7 @@ def ap_summary(aligned: AlignedScans, bssids: list[str]) -> pd.DataFrame:
     def mode(col: str) -> pd.Series:
         return g[col].agg(lambda v: v.mode().iloc[0])
     out = pd.DataFrame({
-        "ssid": mode("ssid"),
+        "ssid": mode("ssid").map(escape_ssid),  # iw's \xNN form: no control byte, no formula
         "frequency_mhz": mode("frequency_mhz").astype(int),
         "times_seen": g["scan"].nunique(),
         "first_seen": g["seen_ns"].min().map(lambda t: f"{t / NS_PER_S:.4f}"),
@@ -141,6 +144,15 @@ def _stats(values: np.ndarray) -> dict[str, float]:
         return {}
     return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
             "max": float(v.max())}
+
+
+def excluded_counts(aligned: AlignedScans) -> dict[str, int]:
+    """survey.json's "excluded_values": what reading the bag left out as impossible
+    (`pipeline.limits`): scans, observations (by the value at fault) and pose samples."""
+    counts = dict.fromkeys(EXCLUDED_KEYS, 0)
+    counts.update(aligned.scans.excluded)
+    counts["poses"] = aligned.trajectory.excluded_poses
+    return counts
 
 
 @dataclass(frozen=True)
@@ -216,6 +228,7 @@ def export_aligned(
         "residual_dt_s": _stats(aligned.dt_s),
         "residual_gap_s": _stats(aligned.gap_s),
         "ground_truth": error_summary or None,
+        "excluded_values": excluded_counts(aligned),
         "notes": [*aligned.trajectory.notes, *s.notes, *notes],
         "bssids_hashed": bool(hash_bssids),
         "bssid_salt": ("given" if salt is not None else "random, not stored") if hash_bssids else None,
@@ -223,7 +236,7 @@ def export_aligned(
     write_csv(table, paths["csv"])
     aps.to_csv(paths["aps"], index=False)
     rows.to_csv(paths["rows"], index=False)
-    paths["survey"].write_text(json.dumps(survey, indent=2) + "\n", encoding="utf-8")
+    paths["survey"].write_text(strict_json.dumps(survey)[0] + "\n", encoding="utf-8")
     return ExportResult(paths, table, aligned, survey)
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pipeline import limits
 from pipeline.errors import InputError
 
 POSITION_COLUMNS = ("Timestamp", "X_Pos", "Y_Pos")
@@ -92,17 +93,35 @@ def write_csv(table: FingerprintTable, path: str | Path) -> Path:
     return path
 
 
-def read_csv(path: str | Path) -> FingerprintTable:
-    """Read a paper-format CSV; one-line InputError on a missing file or wrong header."""
+def read_frame(path: str | Path, nrows: int | None = None) -> tuple[pd.DataFrame, list[str]]:
+    """A CSV as a frame, and its header exactly as written (pandas renames a repeated column
+    "X" to "X.1" and an empty one to "Unnamed: 3"; the raw names let callers say so).
+
+    Raises:
+        InputError: missing file, a directory, not a readable CSV, rows longer than the header.
+    """
     path = Path(path)
     if not path.exists():
         raise InputError(f"no such file: {path}")
     if path.is_dir():
         raise InputError(f"expected a CSV file, got a directory: {path}")
     try:
-        frame = pd.read_csv(path)
+        frame = pd.read_csv(path, nrows=nrows)
+        header = pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False)
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    names = [str(c) for c in header.iloc[0].tolist()]
+    if not isinstance(frame.index, pd.RangeIndex):  # pandas' answer to rows longer than the header:
+        # their first values become the index and every other value shifts one column left
+        raise InputError(f"{path}: rows have more values than the header has names ({len(names)})")
+    return frame, names
+
+
+def read_csv(path: str | Path) -> FingerprintTable:
+    """Read a paper-format CSV; one-line InputError on a missing file, a wrong header (AP columns
+    must be unique AP names) or a value outside `pipeline.limits` (naming its row and column)."""
+    path = Path(path)
+    frame, raw_header = read_frame(path)
     missing = [c for c in POSITION_COLUMNS if c not in frame.columns]
     if missing:
         need = "Timestamp,X_Pos,Y_Pos,<BSSIDs>"
@@ -110,11 +129,15 @@ def read_csv(path: str | Path) -> FingerprintTable:
     ap_cols = [c for c in frame.columns if c not in POSITION_COLUMNS]
     if not ap_cols:
         raise InputError(f"{path}: no AP columns after Timestamp,X_Pos,Y_Pos")
+    limits.check_unique(str(path), raw_header)
+    limits.check_ap_names(str(path), [c for c in raw_header if c not in POSITION_COLUMNS])
     try:
         pos = frame[list(POSITION_COLUMNS)].to_numpy(dtype=float)
         rssi = frame[ap_cols].apply(pd.to_numeric, errors="raise").to_numpy(dtype=float)
     except (ValueError, TypeError) as exc:
         raise InputError(f"{path}: non-numeric values ({exc})") from None
-    if np.isnan(pos).any():
-        raise InputError(f"{path}: empty Timestamp/X_Pos/Y_Pos values")
+    limits.check_columns(str(path), POSITION_COLUMNS[:1], pos[:, :1], limits.TIMESTAMP)
+    limits.check_columns(str(path), POSITION_COLUMNS[1:], pos[:, 1:], limits.COORDINATE)
+    limits.check_span(str(path), POSITION_COLUMNS[1:], pos[:, 1:])
+    limits.check_columns(str(path), ap_cols, rssi, limits.RSSI, empty_ok=True)
     return FingerprintTable(pos[:, 0], pos[:, 1:3].copy(), [str(c) for c in ap_cols], rssi)

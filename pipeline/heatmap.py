@@ -20,7 +20,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable
 from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean
-from pipeline.plots import save_png
+from pipeline.plots import plot_text, save_png
 
 OCCUPIED, FREE, UNKNOWN = 1, 0, -1
 # map_server: p = (255 − pixel) / 255 (negate 0); occupied when p > occupied_thresh, free when
@@ -183,9 +183,8 @@ def _finish(fig: Any, ax: Any, out: Path, extents: list[tuple[float, float, floa
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    fig.tight_layout()
     try:
-        save_png(fig, out)
+        save_png(fig, out, tight_layout=True)
     finally:
         plt.close(fig)
     return out
@@ -237,7 +236,7 @@ def render_heatmap(
                label="sample, AP not heard")
     ax.scatter(table.xy[heard, 0], table.xy[heard, 1], s=5, c="k", lw=0, zorder=3, label="sample, heard")
     ax.legend(loc="upper right", fontsize=6, framealpha=0.7)
-    name = f"{grid.bssid} ({ssid})" if ssid else grid.bssid
+    name = plot_text(f"{grid.bssid} ({ssid})" if ssid else grid.bssid)
     ax.set_title(f"{name}: cell mean of {int(heard.sum())} samples, {cell:g} m cells", fontsize=8)
     _finish(fig, ax, Path(out_png), extents)
     return grid

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline import strict_json
 from pipeline.errors import InputError
 from pipeline.features import ApMatch, FeatureSpec, match_columns, scan_row, transform
 from pipeline.fingerprints import FingerprintTable
@@ -114,7 +115,7 @@ def save(localizer: Localizer, directory: str | Path) -> Path:
         np.savez(directory / KNN_NPZ, features=localizer.estimator.features,
                  positions=localizer.estimator.positions)
         (directory / MODEL_PT).unlink(missing_ok=True)
-    (directory / MODEL_JSON).write_text(json.dumps(localizer.describe(), indent=2) + "\n", encoding="utf-8")
+    (directory / MODEL_JSON).write_text(strict_json.dumps(localizer.describe())[0] + "\n", encoding="utf-8")
     return directory
 
 
@@ -123,7 +124,7 @@ def update_metrics(directory: str | Path, key: str, metrics: dict[str, Any]) -> 
     path = Path(directory) / MODEL_JSON
     data = json.loads(path.read_text(encoding="utf-8"))
     data.setdefault("metrics", {})[key] = metrics
-    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    path.write_text(strict_json.dumps(data)[0] + "\n", encoding="utf-8")
 
 
 def load(directory: str | Path) -> Localizer:

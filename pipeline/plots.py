@@ -6,6 +6,7 @@ pyplot, so no display and no global backend switch are needed.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ from matplotlib.figure import Figure
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec, cell_mean
 from pipeline.metrics import error_cdf
+from pipeline.text import sanitize_for_terminal
 
 DPI = 120
 
@@ -26,14 +28,30 @@ def _map_figsize(width_m: float, height_m: float, extra_w: float = 1.5) -> tuple
     return max(3.0, width_m * scale) + extra_w, max(2.5, height_m * scale) + 1.0
 
 
-def save_png(fig: Any, path: str | Path, **savefig: Any) -> Path:
-    """Write a figure as PNG (creating its directory); an unwritable path is a one-line InputError."""
+def plot_text(text: str) -> str:
+    """Text from data (an SSID, a file name) made safe for a title or label: control characters as
+    `\\xNN` (one line; no glyph the font lacks, which matplotlib would name in a warning on the
+    terminal) and `$` escaped (matplotlib reads `$…$` as mathtext: an SSID "$\\frac{$" raised)."""
+    return sanitize_for_terminal(text).replace("$", r"\$")
+
+
+def save_png(fig: Any, path: str | Path, *, tight_layout: bool = False, **savefig: Any) -> Path:
+    """Write a figure as PNG (creating its directory); an unwritable path is a one-line InputError.
+
+    Laying out text warns once per character the font lacks ("Glyph 128246 (…) missing from
+    font(s) DejaVu Sans": an emoji or CJK SSID; the PNG shows a box): silenced here, the one place
+    figures are laid out and drawn (`tight_layout` runs `fig.tight_layout()` first).
+    """
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, **savefig)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from", category=UserWarning)
+        if tight_layout:
+            fig.tight_layout()
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fig.savefig(path, **savefig)
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return path
 
 
@@ -50,7 +68,7 @@ def plot_error_cdf(errors: Mapping[str, np.ndarray], path: str | Path, title: st
         x, f = error_cdf(e)
         if len(x):
             ax.step(np.concatenate([[0.0], x]), np.concatenate([[0.0], f]), where="post",
-                    label=f"{name} (median {np.median(x):.2f} m)")
+                    label=f"{plot_text(name)} (median {np.median(x):.2f} m)")
     if paper_mae is not None:
         ax.axvline(paper_mae, color="grey", ls=":", label=f"paper MAE {paper_mae} m (per coordinate)")
     ax.set_xlabel("Euclidean error (m)")
@@ -58,7 +76,7 @@ def plot_error_cdf(errors: Mapping[str, np.ndarray], path: str | Path, title: st
     ax.set_ylim(0, 1.01)
     ax.set_xlim(left=0)
     ax.grid(alpha=0.3)
-    ax.set_title(title)
+    ax.set_title(plot_text(title))
     ax.legend(fontsize=8, loc="lower right")
     return _save(fig, path)
 
@@ -77,7 +95,7 @@ def plot_predictions(labels: np.ndarray, predictions: np.ndarray, path: str | Pa
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title)
+    ax.set_title(plot_text(title))
     ax.legend(fontsize=8)
     return _save(fig, path)
 
@@ -96,7 +114,8 @@ def plot_rp_density(xy: np.ndarray, path: str | Path, cell: float = 0.33,
     ax.scatter(xy[:, 0], xy[:, 1], s=2, color="white", alpha=0.5)
     fig.colorbar(im, ax=ax, label=f"RPs per {cell:g} m cell", shrink=0.8)
     area = float((count > 0).sum()) * cell * cell
-    ax.set_title(f"{title}\n{len(xy)} RPs, {len(xy) / max(area, 1e-9):.2f} RP/m² over {area:.1f} m² sampled")
+    stats = f"{len(xy)} RPs, {len(xy) / max(area, 1e-9):.2f} RP/m² over {area:.1f} m² sampled"
+    ax.set_title(f"{plot_text(title)}\n{stats}")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
@@ -141,7 +160,7 @@ def plot_loss(history: Sequence[Mapping[str, float]], path: str | Path,
     ax.set_xlabel("epoch")
     ax.set_ylabel("loss (normalised targets)")
     ax.set_yscale("log")
-    ax.set_title(title)
+    ax.set_title(plot_text(title))
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, path)

@@ -71,6 +71,8 @@ class Trajectory:
         frame: the fixed frame the poses are in (`map` or `odom`).
         source: the pose source's name (e.g. "tf", "odom", "topic:/amcl_pose").
         notes: one-line remarks about how it was built (e.g. "no map→odom: odometry only").
+        excluded_poses: samples the pose source had that were left out as impossible
+            (`pipeline.bagread.without_impossible_poses`).
     """
 
     stamps: np.ndarray
@@ -80,6 +82,7 @@ class Trajectory:
     frame: str
     source: str
     notes: tuple[str, ...] = field(default=())
+    excluded_poses: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stamps", np.asarray(self.stamps, dtype=np.int64))

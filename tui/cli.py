@@ -7,14 +7,17 @@ traceback. Unexpected errors print one line and leave the traceback in a crash l
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
 import traceback
+import warnings
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TextIO
 
 from pipeline.errors import InputError
+from pipeline.text import sanitize_for_terminal
 
 # Verb name -> module under tui.commands (the module defines add_parser(subparsers) and run(args)).
 VERBS: dict[str, str] = {
@@ -41,7 +44,23 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line and exit 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {sanitize_for_terminal(message)} (see --help)\n")
+
+
+def error_line(verb: str | None, message: object, kind: str = "error") -> str:
+    """`wifi-survey VERB: error: MESSAGE` with every control byte of the message escaped: the last
+    line of defence for text from data (a topic name, an SSID, a path, a library's error)."""
+    prefix = f"wifi-survey {verb}" if verb else "wifi-survey"
+    return f"{prefix}: {kind}: {sanitize_for_terminal(str(message))}"
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None) -> None:
+    """warnings.showwarning that escapes control bytes (a library's warning may quote data)."""
+    text = warnings.formatwarning(message, category, filename, lineno, line)
+    out = sys.stderr if file is None else file
+    with contextlib.suppress(OSError):
+        out.write("".join(sanitize_for_terminal(ln) + "\n" for ln in text.splitlines()))
 
 
 def crash_log_path() -> Path:
@@ -117,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser(only=verb)
     except InputError as exc:
-        print(f"wifi-survey {verb}: error: {exc}", file=sys.stderr)
+        print(error_line(verb, exc), file=sys.stderr)
         return EXIT_USAGE
+    warnings.showwarning = _show_warning
     args = parser.parse_args(argv)
     if not getattr(args, "run", None):
         parser.print_help()
@@ -126,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except InputError as exc:
-        print(f"wifi-survey {args.verb}: error: {exc}", file=sys.stderr)
+        print(error_line(args.verb, exc), file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"wifi-survey {args.verb}: interrupted", file=sys.stderr)
@@ -136,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a bug: one line for the user, the traceback in the log
         package = missing_dependency(exc) if isinstance(exc, ModuleNotFoundError) else None
         if package is not None:  # not a bug: an install without one of the dependencies
-            print(f"wifi-survey {args.verb}: error: {missing_dependency_line(package)}", file=sys.stderr)
+            print(error_line(args.verb, missing_dependency_line(package)), file=sys.stderr)
             return EXIT_USAGE
         log = crash_log_path()
         try:
@@ -146,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             where = f" (traceback in {log})"
         except OSError:
             where = ""
-        print(f"wifi-survey {args.verb}: internal error: {exc!r}{where}", file=sys.stderr)
+        print(error_line(args.verb, f"{exc!r}{where}", "internal error"), file=sys.stderr)
         return EXIT_FAILURE
 
 

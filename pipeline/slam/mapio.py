@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from pipeline.plots import save_png
+from pipeline.plots import plot_text, save_png
 
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.25
@@ -141,9 +141,8 @@ def write_png(
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal")
         if title:
-            ax.set_title(title, fontsize=9)
-        fig.tight_layout()
-        save_png(fig, path)
+            ax.set_title(plot_text(title), fontsize=9)
+        save_png(fig, path, tight_layout=True)
     finally:
         plt.close(fig)
     return path

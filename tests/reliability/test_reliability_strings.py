@@ -16,7 +16,7 @@ from textual.app import App, ComposeResult
 
 from pipeline.export import hash_bssid
 from pipeline.schema import typestore
-from pipeline.text import sanitize_for_terminal, surrogates_to_escapes
+from pipeline.text import sanitize_for_terminal, surrogates_to_escapes, unescape_ssid
 from robot import rosmsg
 from robot.devices import WifiScan
 from robot.drivers.nmcli import parse_list
@@ -109,8 +109,11 @@ def test_hostile_ssids_survive_the_bag_and_aps_csv(tmp_path: Path, capsys) -> No
     with (out / "aps.csv").open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     by_bssid = {r["bssid"]: r["ssid"] for r in rows}
-    assert by_bssid["02:1a:11:f0:00:01"] == evil_a  # exact round trip through the bag and the CSV
-    assert by_bssid["02:1a:11:f0:00:02"] == evil_b
+    # aps.csv holds iw's \xNN form (issue 11 item 8): no raw control byte, and the broadcast SSID
+    # comes back exactly from it (through the bag and the CSV).
+    assert by_bssid["02:1a:11:f0:00:01"] == '\\x1b[2J\\x1b]0;pwned\\x07 "quoted", comma\\x0anewline'
+    assert unescape_ssid(by_bssid["02:1a:11:f0:00:01"]) == evil_a
+    assert unescape_ssid(by_bssid["02:1a:11:f0:00:02"]) == evil_b
     header = (out / "fp.csv").read_text().splitlines()[0].split(",")
     assert len(rows) == len(header) - 3  # a newline in an SSID did not add a row
     assert pd.read_csv(out / "aps.csv").shape[0] == len(rows)

@@ -26,9 +26,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from pipeline.errors import InputError
+from tui.jsonout import print_json
 
 GRID_SPACINGS = (0.99, 0.66)
 VISIT_S = 120.0  # the second visit's survey length (capped at --duration)
@@ -273,8 +272,7 @@ def run(args: argparse.Namespace) -> int:
 
     data = run_demo(args.out, args.duration, args.seed, args.fast, config=config, log=log, pose=args.pose)
     if args.json:
-        json.dump(data, sys.stdout, indent=2, default=_default)
-        sys.stdout.write("\n")
+        print_json(data)
         return 0
     out = Path(args.out)
     print(f"demo finished in {data['wall_s']:.0f} s: {out / 'report.md'} (and report.json, plots/, models/)")
@@ -286,9 +284,3 @@ def run(args: argparse.Namespace) -> int:
               f"mean {m['mean']:.2f} P95 {m['p95']:.2f} m" + (f"  (vs truth mean {t:.2f} m)" if t else ""))
     print("  paper DNN (random split): RMSE 0.27 MAE 0.19 m")
     return 0
-
-
-def _default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    return str(o)

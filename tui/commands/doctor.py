@@ -10,10 +10,10 @@ space for bags and the Python packages. Exit 0 when nothing failed (warnings pas
 from __future__ import annotations
 
 import argparse
-import json
 
 from robot.config import load_config
 from robot.doctor import FAIL, OK, SKIP, WARN, as_json, passed, run_checks
+from tui.jsonout import print_json
 
 MARKS = {OK: "ok  ", WARN: "warn", FAIL: "FAIL", SKIP: "skip"}
 
@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(getattr(args, "config", None))
     checks = run_checks(config)
     if args.json:
-        print(json.dumps(as_json(checks), indent=2, ensure_ascii=False))
+        print_json(as_json(checks))
     else:
         width = max(len(c.name) for c in checks)
         for c in checks:

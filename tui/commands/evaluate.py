@@ -9,8 +9,6 @@ true positions, scored too.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 from pipeline.evaluate import evaluate, read_truth
@@ -19,6 +17,7 @@ from pipeline.metrics import PAPER_MAE_M
 from pipeline.modeldir import load, update_metrics
 from pipeline.plots import plot_error_cdf, plot_predictions
 from tui.commands.train import metrics_lines
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -51,8 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         update_metrics(args.model, Path(args.csv).name, ev.to_dict())
     if args.json:
-        json.dump(result, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print_json(result)
         return 0
     print(f"{localizer.kind} model {args.model} on {args.csv}: {ev.ap_match.describe()}")
     for line in metrics_lines(result):

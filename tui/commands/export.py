@@ -11,14 +11,14 @@ them.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 from pipeline.align import DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
 from pipeline.bagread import pose_source_help
 from pipeline.errors import InputError
 from pipeline.export import export_bag
 from pipeline.grid import DEFAULT_CELL_M
+from pipeline.text import sanitize_for_terminal
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -60,11 +60,11 @@ def run(args: argparse.Namespace) -> int:
                         hash_bssids=args.hash_bssids, salt=args.salt)
     s = result.survey
     if args.json:
-        out = {**s, "files": {k: str(v) for k, v in result.paths.items()}}
-        json.dump(out, sys.stdout, indent=2)
-        print()
+        print_json({**s, "files": {k: str(v) for k, v in result.paths.items()}})
         return 0
     dropped = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s["scans_dropped"].items() if v) or "none"
+    excluded = sum(s["excluded_values"].values())
+    dropped += f"; excluded: {excluded} impossible value(s) (see the note)" if excluded else ""
     rate = f"{s['rp_per_m2']:.1f} RP/m²" if s["rp_per_m2"] else "- RP/m²"
     print(f"{result.paths['csv']}: {s['rp_count']} reference points × {s['aps']} APs "
           f"({args.method}, poses from {s['pose_source']} in {s['pose_frame']}; dropped: {dropped})")
@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
         g = s["ground_truth"]
         print(f"  label error vs /sim/ground_truth: mean {g['err_mean_m']:.3f} m, "
               f"median {g['err_median_m']:.3f} m, p95 {g['err_p95_m']:.3f} m")
-    for note in s["notes"]:
-        print(f"  note: {note}")
+    for note in s["notes"]:  # notes may quote the bag (frame names, a sidecar's text)
+        print(f"  note: {sanitize_for_terminal(note)}")
     print(f"  also wrote {result.paths['aps'].name}, {result.paths['survey'].name}, "
           f"{result.paths['rows'].name}")
     return 0

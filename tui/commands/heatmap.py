@@ -9,8 +9,6 @@ YAML + PGM, e.g. from `wifi-survey slam`) underneath. --locations draws the loca
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,8 @@ from pipeline.errors import InputError
 from pipeline.fingerprints import read_csv
 from pipeline.grid import DEFAULT_CELL_M
 from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+from pipeline.text import unescape_ssid
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -50,7 +50,7 @@ def _ssid(csv_path: Path, bssid: str) -> str:
     if "bssid" not in frame.columns or "ssid" not in frame.columns:
         return ""
     hit = frame.loc[frame["bssid"].str.lower() == bssid.lower(), "ssid"]
-    return str(hit.iloc[0]) if len(hit) else ""
+    return unescape_ssid(str(hit.iloc[0])) if len(hit) else ""  # the title escapes it for display
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,8 +77,7 @@ def run(args: argparse.Namespace) -> int:
             "rssi_max": float(grid.mean[sampled].max()) if sampled.any() else None,
         }
     if args.json:
-        json.dump(info, sys.stdout, indent=2)
-        print()
+        print_json(info)
     elif info["kind"] == "heatmap":
         print(f"{out}: {info['bssid']}, {info['samples']} samples in {info['cells_sampled']} cells of "
               f"{args.cell:g} m, cell means {info['rssi_min']:.1f} … {info['rssi_max']:.1f} dBm")

@@ -10,8 +10,6 @@ second file (the dataset's test split) is written with exactly the same AP colum
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ import numpy as np
 from pipeline.datasets import NOT_DETECTED, read_public_csv, shared_ap_columns
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable, write_csv
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -70,8 +69,7 @@ def run(args: argparse.Namespace) -> int:
     tables = [read_public_csv(src, not_detected=args.not_detected, ap_columns=columns) for src, _ in jobs]
     summary = [{"source": str(src), **_write(t, out)} for (src, out), t in zip(jobs, tables, strict=True)]
     if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        print()
+        print_json(summary)
     else:
         for s in summary:
             print(f"{s['csv']}: {s['rows']} rows × {s['ap_columns']} AP columns ({s['aps_heard']} heard, "

@@ -12,7 +12,6 @@ is reported as such. `--json` prints one JSON object per scan (JSON lines).
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import time
 from dataclasses import asdict, dataclass
@@ -22,6 +21,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.modeldir import Localizer, load
+from tui.jsonout import print_json
 
 NS_PER_S = 1_000_000_000
 
@@ -86,7 +86,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _emit(e: Estimate, as_json: bool) -> None:
-    print(json.dumps(asdict(e)) if as_json else format_estimate(e), flush=True)
+    if as_json:
+        print_json(asdict(e), lines=True)
+    else:
+        print(format_estimate(e), flush=True)
 
 
 def _summary(estimates: list[Estimate], as_json: bool) -> None:

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import argparse
 import errno
-import json
 
 from pipeline.errors import InputError
+from pipeline.text import sanitize_for_terminal
 from robot.recorder import recover_bag
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -35,19 +36,19 @@ def run(args: argparse.Namespace) -> int:
                              "(or copy the bag elsewhere) and run recover again") from exc
         raise InputError(f"cannot recover {args.bag}: {exc.strerror or exc}") from exc
     if args.json:
-        print(json.dumps({
+        print_json({
             "bag": str(report.path), "storage": report.storage, "action": report.action,
             "message_count": report.message_count, "topics": report.topics,
             "start_ns": report.start_ns, "end_ns": report.end_ns, "duration_s": report.duration_s,
             "dropped_bytes": report.dropped_bytes,
-        }, indent=2))
+        })
         return 0
     verb = "already readable" if report.action == "intact" else "recovered"
     print(f"{report.path}: {verb} ({report.storage}): {report.message_count} messages over "
           f"{report.duration_s:.1f} s")
     for topic, n in report.topics.items():
-        if n:
-            print(f"  {topic:<20} {n}")
+        if n:  # topic names come from the bag: escaped before they reach the terminal
+            print(f"  {sanitize_for_terminal(topic):<20} {n}")
     if report.dropped_bytes:
         print(f"  ({report.dropped_bytes} bytes of a torn final record dropped)")
     return 0

@@ -8,13 +8,13 @@ the simulator's ground truth, wall time and speed-up. Same seed → the same bag
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from pipeline.errors import InputError
 from robot.config import load_config, replace_section
 from robot.recorder import STORAGES
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         d = result.as_dict()
         d.pop("events")
-        print(json.dumps(d, indent=2))
+        print_json(d)
         return 0
     drift = (
         f"{result.drift_final_m:.3f} m final, {result.drift_max_m:.3f} m max"
@@ -117,7 +117,7 @@ def _emulated(args: argparse.Namespace, config, out: Path, progress) -> int:
     if args.json:
         d = asdict(result)
         d["bag"] = str(result.bag)
-        print(json.dumps(d, indent=2, default=str))
+        print_json(d)
         return 0
     drift = f"{result.drift_final_m:.3f} m" if result.drift_final_m is not None else "n/a"
     rows = [

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from pipeline.slam.offline import OfflineResult, iter_scans, laser_mount_of, run
 from pipeline.slam.scan import voxel_filter
 from pipeline.slam.se2 import compose, transform_points
 from pipeline.trajectory import Trajectory
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
             "resolution": spec.cell,
         }
     if args.json:
-        print(json.dumps(summary, indent=2, default=str))
+        print_json(summary)
     else:
         _print(summary)
     return 0

@@ -7,8 +7,6 @@ training rows and scored on the held-out rows; the scores go into model.json and
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +18,7 @@ from pipeline.model import PAPER_HIDDEN
 from pipeline.modeldir import save
 from pipeline.splits import DEFAULT_BLOCK_M, SPLITS
 from pipeline.train import LOSSES, MODELS, EpochInfo, TrainConfig
+from tui.jsonout import print_json
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -120,8 +119,7 @@ def run(args: argparse.Namespace) -> int:
         if key in meta:
             result[key] = meta[key]
     if args.json:
-        json.dump(result, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print_json(result)
         return 0
     split = result["split"]
     print(f"{config.model} model → {args.output} ({len(exp.localizer.spec.bssids)} APs, "

@@ -10,8 +10,9 @@ Files written for `-o DIR/NAME.csv` (`sidecar_paths` is the one place that names
   channel, times_seen (rows it was heard in), first_seen/last_seen (epoch s), mean/min/max RSSI
   (dBm).
 * `survey.json` — source bag, durations, area covered (cells of `pipeline.grid` with a sample ×
-  cell area), RP count, RP/m², RP/s, alignment method, pose source, dropped scans, residuals,
-  and the label error against /sim/ground_truth when the bag has it.
+  cell area), RP count, RP/m², RP/s, alignment method, pose source, dropped scans, the
+  impossible values left out (`excluded_values`, `pipeline.limits`), residuals, and the label
+  error against /sim/ground_truth when the bag has it.
 * `NAME.rows.csv` — per row: Timestamp, scan index, t_ns, pose_ns, dt_s, gap_s, n_aps, the RP
   pose, and (simulation) true_x/true_y and the label errors.
 

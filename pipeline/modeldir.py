@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline import strict_json
 from pipeline.errors import InputError
 from pipeline.estimators import (
     DNNPart,
@@ -174,7 +175,7 @@ def save(localizer: Localizer, directory: str | Path, candidates: str | None = N
         np.savez(directory / KNN_NPZ, **store.arrays)
     if candidates is not None:
         (directory / CANDIDATES_CSV).write_text(candidates, encoding="utf-8")
-    (directory / MODEL_JSON).write_text(json.dumps(description, indent=2) + "\n", encoding="utf-8")
+    (directory / MODEL_JSON).write_text(strict_json.dumps(description)[0] + "\n", encoding="utf-8")
     return directory
 
 
@@ -190,7 +191,7 @@ def update_metrics(directory: str | Path, key: str, metrics: dict[str, Any]) -> 
     if key in recorded:
         raise InputError(f"{path}: metrics {key!r} are recorded already (choose another --record-as name)")
     recorded[key] = json_safe(metrics)
-    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    path.write_text(strict_json.dumps(data)[0] + "\n", encoding="utf-8")
 
 
 def load(directory: str | Path) -> Localizer:

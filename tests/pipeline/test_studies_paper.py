@@ -65,7 +65,8 @@ def test_survey_row_and_report(tmp_path, monkeypatch) -> None:
     assert markdown_table(["a", "b"], [[1, 0.123]]) == "| a | b |\n|---|---|\n| 1 | 0.12 |"
     rep = Report("demo")
     metrics = {"rmse": 1, "mae": 1, "mean": 1.5, "median": 1, "p75": 2, "p95": 3}
-    rep.add(models_section([{"model": "knn", "split": {"kind": "random", "test": 5}, "vs_labels": metrics}]))
+    split = {"kind": "random", "train": 20, "test": 5, "optimistic": True}
+    rep.add(models_section([{"model": "knn", "split": split, "vs_labels": metrics}]))
 
     @register_section
     def extra(ctx):  # the hook other parts (SLAM ATE) use
@@ -74,6 +75,6 @@ def test_survey_row_and_report(tmp_path, monkeypatch) -> None:
     rep.sections += extra_sections({"bag": "b"})
     md, js = rep.write(tmp_path)
     text = md.read_text()
-    assert "| knn | random | 5 |" in text and "## ATE" in text and "paper DNN" in text
+    assert "| knn | random (optimistic) | 20 | 5 |" in text and "## ATE" in text and "paper DNN" in text
     data = json.loads(js.read_text())
     assert data["sections"]["ate"] == {"rmse": 0.1} and data["sections"]["models"][0]["model"] == "knn"

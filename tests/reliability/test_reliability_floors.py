@@ -36,7 +36,8 @@ def one_line(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
 @pytest.fixture
 def two_floors(tmp_path: Path) -> Path:
     fp = tmp_path / "fp.csv"
-    fp.write_text("Timestamp,X_Pos,Y_Pos,a,b\n0,0,0,-50,-70\n1,1,0,-55,\n2,0,1,-65,-60\n3,1,1,,-62\n")
+    fp.write_text("Timestamp,X_Pos,Y_Pos,02:00:00:00:00:0a,02:00:00:00:00:0b\n"
+                  "0,0,0,-50,-70\n1,1,0,-55,\n2,0,1,-65,-60\n3,1,1,,-62\n")
     fp.with_name("fp.rows.csv").write_text("Timestamp,floor,building\n0,0,A\n1,0,A\n2,1,A\n3,1,A\n")
     return fp
 
@@ -54,8 +55,8 @@ def test_floor_options(number: int, argv: list[str], message: str, tmp_path: Pat
 
 
 @pytest.mark.parametrize(("number", "text", "message"), [
-    (6, '[survey]\nfloor = "two"\n', "config [survey] floor: expected an integer"),
-    (7, "[survey]\nfloor = 5000\n", f"config [survey] floor: 5000 {RULE}"),
+    (6, '[survey]\nfloor = "two"\n', '[survey] floor = "two": expected an integer in [-99, 999]'),
+    (7, "[survey]\nfloor = 5000\n", "[survey] floor = 5000: expected an integer in [-99, 999]"),
 ])
 def test_config_floor(number: int, text: str, message: str, tmp_path: Path, capsys) -> None:
     cfg = tmp_path / "c.toml"

@@ -1,23 +1,12 @@
-"""Pieces every verb shares: strict JSON output, output-path checks, the progress bar."""
+"""Pieces the training verbs share: output-path checks, the progress bar."""
 
 from __future__ import annotations
 
 import contextlib
-import json
-import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 from pipeline.errors import InputError
-
-
-def print_json(data: Any, out: Any = None) -> None:
-    """`data` as strictly valid JSON (a non-finite number becomes null, never a bare NaN)."""
-    from pipeline.modeldir import json_safe
-
-    out = out if out is not None else sys.stdout
-    out.write(json.dumps(json_safe(data), indent=2, allow_nan=False, default=str) + "\n")
 
 
 def check_new_output(
@@ -57,7 +46,7 @@ def rich_progress(enabled: bool) -> Iterator[Callable[[str, float], None] | None
         TimeElapsedColumn(),
         TextColumn("{task.fields[status]}"),
         console=Console(stderr=True),
-        transient=False,
+        transient=True,
     )
     task = bar.add_task("train", total=1.0, status="")
 

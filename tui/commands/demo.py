@@ -28,6 +28,7 @@ from typing import Any
 
 from pipeline.errors import InputError
 from robot.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
+from tui.jsonout import print_json
 
 GRID_SPACINGS = (0.99, 0.66)
 VISIT_S = 120.0  # the second visit's survey length (capped at --duration)
@@ -279,8 +280,7 @@ def run(args: argparse.Namespace) -> int:
     data = run_demo(args.out, args.duration, args.seed, args.fast, config=config, log=log, pose=args.pose,
                     start_ns=start_ns)
     if args.json:
-        json.dump(data, sys.stdout, indent=2, default=_default)
-        sys.stdout.write("\n")
+        print_json(data)
         return 0
     out = Path(args.out)
     print(f"demo finished in {data['wall_s']:.0f} s: {out / 'report.md'} (and report.json, plots/, models/)")
@@ -295,11 +295,3 @@ def run(args: argparse.Namespace) -> int:
               + (f"  (vs truth mean {t:.2f} m)" if t else ""))
     print("  paper DNN (random split): RMSE 0.27 MAE 0.19 m")
     return 0
-
-
-def _default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    return str(o)

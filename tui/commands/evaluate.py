@@ -15,8 +15,8 @@ import argparse
 from pathlib import Path
 
 from pipeline.options import PAPER_MAE_M
-from tui.commands.common import print_json
 from tui.commands.train import metrics_lines
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -14,8 +14,6 @@ and says so); --floor F draws floor F alone to -o.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,6 +22,8 @@ from pipeline.options import DEFAULT_CELL_M
 
 if TYPE_CHECKING:
     from pipeline.fingerprints import FingerprintTable
+from pipeline.text import unescape_ssid
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -58,7 +58,7 @@ def _ssid(csv_path: Path, bssid: str) -> str:
     if "bssid" not in frame.columns or "ssid" not in frame.columns:
         return ""
     hit = frame.loc[frame["bssid"].str.lower() == bssid.lower(), "ssid"]
-    return str(hit.iloc[0]) if len(hit) else ""
+    return unescape_ssid(str(hit.iloc[0])) if len(hit) else ""  # the title escapes it for display
 
 
 def floor_jobs(table: FingerprintTable, csv: Path, out: Path, floor: str | None
@@ -147,8 +147,7 @@ def run(args: argparse.Namespace) -> int:
                 continue
         infos.append({**_draw(args, rows, png, fixed_ap, floor), "floor": floor})
     if args.json:
-        json.dump(infos if per_floor else infos[0], sys.stdout, indent=2)
-        print()
+        print_json(infos if per_floor else infos[0])
     else:
         for info in infos:
             print(_line(info, args.cell))

@@ -12,8 +12,6 @@ exactly the same AP columns.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,6 +20,7 @@ from pipeline.options import NOT_DETECTED
 
 if TYPE_CHECKING:
     from pipeline.fingerprints import FingerprintTable
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -80,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
     tables = [read_public_csv(src, not_detected=args.not_detected, ap_columns=columns) for src, _ in jobs]
     summary = [{"source": str(src), **_write(t, out)} for (src, out), t in zip(jobs, tables, strict=True)]
     if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        print()
+        print_json(summary)
     else:
         for s in summary:
             print(f"{s['csv']}: {s['rows']} rows × {s['ap_columns']} AP columns ({s['aps_heard']} heard, "

@@ -8,7 +8,6 @@ the simulator's ground truth, wall time and speed-up. Same seed → the same bag
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
@@ -17,6 +16,7 @@ from pipeline.errors import InputError
 from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section, rules
 from tui.commands.drive import add_floor_options, apply_floor_options
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         d = result.as_dict()
         d.pop("events")
-        print(json.dumps(d, indent=2))
+        print_json(d)
         return 0
     drift = (
         f"{result.drift_final_m:.3f} m final, {result.drift_max_m:.3f} m max"
@@ -132,7 +132,7 @@ def _emulated(args: argparse.Namespace, config, out: Path, progress) -> int:
     if args.json:
         d = asdict(result)
         d["bag"] = str(result.bag)
-        print(json.dumps(d, indent=2, default=str))
+        print_json(d)
         return 0
     drift = f"{result.drift_final_m:.3f} m" if result.drift_final_m is not None else "n/a"
     rows = [

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -25,6 +24,7 @@ if TYPE_CHECKING:
     from pipeline.slam.occupancy import OccupancyGrid
     from pipeline.slam.offline import OfflineResult
     from pipeline.trajectory import Trajectory
+from tui.jsonout import print_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
             "resolution": spec.cell,
         }
     if args.json:
-        print(json.dumps(summary, indent=2, default=str))
+        print_json(summary)
     else:
         _print(summary)
     return 0

@@ -30,7 +30,8 @@ from pipeline.options import (
     SPLITS,
     TrainConfig,
 )
-from tui.commands.common import check_new_output, print_json, rich_progress
+from tui.commands.common import check_new_output, rich_progress
+from tui.jsonout import print_json
 
 PAPER_HIDDEN_TEXT = "256,128,32"
 CANDIDATE_LINES = 8

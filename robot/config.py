@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.floors import floor_setting
 from pipeline.text import sanitize_for_terminal
 from robot.config_rules import (
     Channel,
@@ -251,9 +250,12 @@ def config_from_dict(data: dict[str, Any], source: str = "") -> Config:
     if not problems:
         _check_together(config, problems)
     if not problems:
+        from pipeline.floors import floor_setting  # numpy/pandas: only when a file is read
+
         survey = config.survey
-        floor_setting(survey.floor, survey.building, floor_name=f"config file {source} [survey] floor",
-                      building_name=f"config file {source} [survey] building")
+        where = f"config file {source}: " if source else "config: "
+        floor_setting(survey.floor, survey.building, floor_name="[survey] floor",
+                      building_name=f"{where}[survey] building")
     if problems:
         where = f"config file {source}" if source else "config"
         raise InputError(f"{where}: " + "; ".join(problems))

@@ -214,12 +214,12 @@ async def test_export_then_train_with_results(app_factory) -> None:
         await app.workers.wait_for_complete()
         await pilot.pause(0.2)
         model = screen.last_model
-        assert (model / "model.pt").exists()
         meta = json.loads((model / "model.json").read_text())
-        assert meta["training"]["epochs"] == 3
+        assert meta["kind"] == "auto" and meta["training"]["epochs"] == 3
+        assert (model / "candidates.csv").exists() and meta["selection"]["chosen"]
         assert isinstance(app.screen, ResultsScreen)
         facts = plain(app.screen.query_one("#facts"))
-        assert "RMSE" in facts and "MAE" in facts
+        assert "RMSE" in facts and "MAE" in facts and "block split" in facts and "candidates" in facts
         assert app.exit_summary["csv"] == csv and app.exit_summary["model"] == model
 
 

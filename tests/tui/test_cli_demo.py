@@ -29,7 +29,8 @@ def test_demo_writes_report_models_plots_grids(demo_dir) -> None:
     assert ate["survey"]["rmse"] < 0.05 and ate["survey"]["rmse"] < ate["odom"]["rmse"]
     assert all(r["err_mean_m"] < 0.5 for r in sections["alignment"])  # labels close to the truth
     models = {(r["model"], r["split"]["kind"]) for r in sections["models"]}
-    assert models == {(m, s) for m in ("dnn", "knn", "wknn") for s in ("random", "block", "visit2")}
+    assert models == {(m, s) for m in ("auto", "dnn", "knn", "wknn") for s in ("random", "block", "visit2")}
+    assert all(r["split"]["optimistic"] == (r["split"]["kind"] == "random") for r in sections["models"])
     # identical test rows for the three models of one split
     for kind in ("random", "block"):
         assert len({r["split"]["test"] for r in sections["models"] if r["split"]["kind"] == kind}) == 1

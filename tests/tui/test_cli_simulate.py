@@ -151,7 +151,7 @@ def test_config_floor_and_drive_floor_options(tmp_path: Path, capsys) -> None:
     assert survey(building="Annex") == (4, "Annex")
     cfg.write_text('[survey]\nfloor = "two"\n')
     assert main(["--config", str(cfg), "simulate", "--duration", "1", "--out", str(tmp_path / "b")]) == 2
-    assert "config [survey] floor: expected an integer" in capsys.readouterr().err
+    assert '[survey] floor = "two": expected an integer in [-99, 999]' in capsys.readouterr().err
     cfg.write_text('[survey]\nbuilding = "A"\n')
     assert main(["--config", str(cfg), "drive"]) == 2
-    assert "config [survey] building needs config [survey] floor" in capsys.readouterr().err
+    assert "c.toml: [survey] building needs [survey] floor" in capsys.readouterr().err

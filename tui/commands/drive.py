@@ -54,10 +54,11 @@ def apply_floor_options(config: Config, args: argparse.Namespace) -> Config:
     """The config with --floor/--building applied (one given keeps the config's other)."""
     from pipeline.floors import floor_setting
 
-    if args.floor is None and args.building is None:
+    given_floor, given_building = getattr(args, "floor", None), getattr(args, "building", None)
+    if given_floor is None and given_building is None:
         return config
-    floor = args.floor if args.floor is not None else config.survey.floor
-    building = args.building if args.building is not None else config.survey.building
+    floor = given_floor if given_floor is not None else config.survey.floor
+    building = given_building if given_building is not None else config.survey.building
     floor, building = floor_setting(floor, building, floor_name="--floor", building_name="--building")
     return replace_section(config, "survey", floor=floor, building=building or "")
 

@@ -46,6 +46,7 @@ from pipeline.channels import channel_of
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable, write_csv
 from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean
+from pipeline.outputs import guard_outputs, output_path, writing
 from pipeline.trajectory import NS_PER_S
 
 APS_NAME = "aps.csv"
@@ -63,18 +64,15 @@ def sidecar_paths(csv_path: str | Path) -> dict[str, Path]:
     }
 
 
-def check_outputs(csv_path: str | Path, force: bool) -> dict[str, Path]:
-    """The export's paths; InputError when one exists (unless `force`) or is a directory."""
-    paths = sidecar_paths(csv_path)
-    for p in paths.values():
-        if p.is_dir():
-            raise InputError(f"output is a directory: {p}")
+def check_outputs(csv_path: str | Path, force: bool, bag: str | Path | None = None) -> dict[str, Path]:
+    """The export's paths; InputError when one exists (unless `force`), when one would land on
+    the input bag or inside its directory (whatever `force` says), or cannot be written."""
+    paths = sidecar_paths(output_path(csv_path))
+    guard_outputs(paths.values(), bags=[bag])
     existing = [str(p) for p in paths.values() if p.exists()]
     if existing and not force:
         raise InputError(f"output exists: {', '.join(existing)} (use --force to overwrite)")
     return paths
-
-
 
 
 APS_COLUMNS = ["bssid", "ssid", "frequency_mhz", "channel", "times_seen", "first_seen", "last_seen",
@@ -220,10 +218,11 @@ def export_aligned(
         "bssids_hashed": bool(hash_bssids),
         "bssid_salt": ("given" if salt is not None else "random, not stored") if hash_bssids else None,
     }
-    write_csv(table, paths["csv"])
-    aps.to_csv(paths["aps"], index=False)
-    rows.to_csv(paths["rows"], index=False)
-    paths["survey"].write_text(json.dumps(survey, indent=2) + "\n", encoding="utf-8")
+    with writing(paths["csv"]):
+        write_csv(table, paths["csv"])
+        aps.to_csv(paths["aps"], index=False)
+        rows.to_csv(paths["rows"], index=False)
+        paths["survey"].write_text(json.dumps(survey, indent=2) + "\n", encoding="utf-8")
     return ExportResult(paths, table, aligned, survey)
 
 
@@ -241,8 +240,8 @@ def export_bag(
     salt: str | None = None,
 ) -> ExportResult:
     """Read a bag, align its scans with the chosen pose source, write the dataset files."""
+    check_outputs(csv_path, force, bag_path)  # before the bag opens: opening may copy a large bag
     with open_bag(bag_path) as bag:
-        check_outputs(csv_path, force)  # after the bag opened: a wrong bag path is the likelier error
         scans = read_wifi(bag)
         trajectory = read_trajectory(bag, pose_source)
         truth = read_ground_truth(bag)

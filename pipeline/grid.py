@@ -11,7 +11,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.errors import InputError
+
 DEFAULT_CELL_M = 0.33
+MAX_CELLS = 25_000_000  # 5 km × 5 km of 1 m cells, 1.6 km² at 0.33 m: far beyond a floor, fits memory
+
+
+def _check_cells(xmin: float, ymin: float, xmax: float, ymax: float, cell: float) -> None:
+    """InputError unless the bounds and cell give a grid that can be built (one line, not an
+    OverflowError deep in numpy: a 1e308 m coordinate, a NaN, a zero cell)."""
+    if not (cell > 0 and math.isfinite(cell)):
+        raise InputError(f"grid cell size must be a positive number of metres, got {cell}")
+    bounds = tuple(float(v) for v in (xmin, ymin, xmax, ymax))  # Python floats: inf, no numpy warning
+    if not all(math.isfinite(v) for v in bounds):
+        raise InputError(f"positions must be finite coordinates, got bounds {bounds}")
+    span_x, span_y = bounds[2] - bounds[0], bounds[3] - bounds[1]
+    if (span_x / cell + 1) * (span_y / cell + 1) > MAX_CELLS:  # inf compares greater too
+        raise InputError(f"positions span {span_x:.6g} × {span_y:.6g} m: too large for a grid of "
+                         f"{cell:g} m cells (at most {MAX_CELLS:,} cells); check the coordinates")
 
 
 @dataclass(frozen=True)
@@ -28,8 +45,7 @@ class GridSpec:
     def from_bounds(
         cls, xmin: float, ymin: float, xmax: float, ymax: float, cell: float = DEFAULT_CELL_M
     ) -> GridSpec:
-        if cell <= 0:
-            raise ValueError("cell size must be positive")
+        _check_cells(xmin, ymin, xmax, ymax, cell)
         nx = max(1, math.ceil((xmax - xmin) / cell - 1e-9))
         ny = max(1, math.ceil((ymax - ymin) / cell - 1e-9))
         return cls(xmin, ymin, cell, nx, ny)
@@ -40,6 +56,7 @@ class GridSpec:
         xy = np.asarray(xy, dtype=float)
         if len(xy) == 0:
             return cls(0.0, 0.0, cell, 1, 1)
+        _check_cells(*xy.min(axis=0), *xy.max(axis=0), cell)
         lo = np.floor((xy.min(axis=0) - margin) / cell) * cell
         hi = xy.max(axis=0) + margin
         return cls.from_bounds(

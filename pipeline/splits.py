@@ -11,6 +11,7 @@ All functions are pure and deterministic for a seed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,8 +41,8 @@ class Split:
 
 def block_labels(xy: np.ndarray, block_m: float = DEFAULT_BLOCK_M) -> np.ndarray:
     """An integer label per row: the block_m × block_m square it falls in (origin at the minimum)."""
-    if block_m <= 0:
-        raise InputError(f"block size must be positive, got {block_m}")
+    if not (block_m > 0 and math.isfinite(block_m)):
+        raise InputError(f"block size must be a positive number of metres, got {block_m}")
     xy = np.asarray(xy, dtype=float)
     if len(xy) == 0:
         return np.zeros(0, np.int64)

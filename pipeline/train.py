@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -41,6 +42,7 @@ from pipeline.splits import DEFAULT_BLOCK_M, Split, make_split
 
 MODELS = ("dnn", "knn", "wknn")
 LOSSES = ("mse", "mae")
+MAX_HIDDEN = 8192  # units per layer: a 8192² float32 weight matrix is 268 MB; more would not fit
 
 
 @dataclass(frozen=True)
@@ -72,12 +74,14 @@ class TrainConfig:
             (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
             (self.patience >= 1, f"patience must be >= 1, got {self.patience}"),
             (self.batch_size >= 1, f"batch size must be >= 1, got {self.batch_size}"),
-            (self.lr > 0, f"learning rate must be positive, got {self.lr}"),
+            (self.lr > 0 and math.isfinite(self.lr), f"learning rate must be a finite positive number, "
+             f"got {self.lr}"),
             (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
             (self.k >= 1, f"k must be >= 1, got {self.k}"),
             (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
-            (all(h >= 1 for h in self.hidden) and len(self.hidden) > 0,
-             f"hidden layer sizes must be positive, got {self.hidden}"),
+            (all(1 <= h <= MAX_HIDDEN for h in self.hidden) and len(self.hidden) > 0,
+             f"hidden layer sizes must be in [1, {MAX_HIDDEN}], got {self.hidden}"),
+            (0 <= self.seed <= 2**32 - 1, f"seed must be in [0, {2**32 - 1}], got {self.seed}"),
         ]
         for ok, message in checks:
             if not ok:

@@ -10,6 +10,7 @@ import argparse
 import importlib
 import os
 import sys
+import time
 import traceback
 from pathlib import Path
 from typing import NoReturn
@@ -44,9 +45,26 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def crash_log_path() -> Path:
-    base = Path(os.environ.get("XDG_CACHE_HOME", "~/.cache")).expanduser()
-    return base / "wifi-survey" / "crash.log"
+def crash_log_dir() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME", "~/.cache")).expanduser() / "wifi-survey"
+
+
+def write_crash_log(text: str) -> Path:
+    """A new file per crash, `crash-<local time>-<pid>[-n].log`, created exclusively: concurrent
+    runs (and two crashes of one process in the same millisecond) never overwrite each other."""
+    directory = crash_log_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    now = time.time()
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now)) + f".{int(now % 1 * 1000):03d}"
+    for n in range(1, 1000):
+        path = directory / f"crash-{stamp}-{os.getpid()}{'' if n == 1 else f'-{n}'}.log"
+        try:
+            with path.open("x", encoding="utf-8") as fh:
+                fh.write(text)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free crash log name in {directory}")
 
 
 OWN_PACKAGES = ("tui", "robot", "pipeline")
@@ -138,11 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         if package is not None:  # not a bug: an install without one of the dependencies
             print(f"wifi-survey {args.verb}: error: {missing_dependency_line(package)}", file=sys.stderr)
             return EXIT_USAGE
-        log = crash_log_path()
         try:
-            log.parent.mkdir(parents=True, exist_ok=True)
-            with log.open("a", encoding="utf-8") as fh:
-                traceback.print_exc(file=fh)
+            log = write_crash_log(f"argv: {argv!r}\n{traceback.format_exc()}")
             where = f" (traceback in {log})"
         except OSError:
             where = ""

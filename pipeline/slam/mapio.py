@@ -66,17 +66,32 @@ def write_map(
     return pgm, yml
 
 
+def _map_fields(yaml_path: Path) -> dict[str, str]:
+    fields: dict[str, str] = {}
+    for line in yaml_path.read_text(encoding="utf-8").splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            fields[key.strip()] = value.strip()
+    return fields
+
+
+def map_files(yaml_path: str | Path) -> list[Path]:
+    """The files a map_server map is read from: its YAML and the image it names (when readable)."""
+    yaml_path = Path(yaml_path)
+    try:
+        image = _map_fields(yaml_path).get("image")
+    except (OSError, UnicodeDecodeError):
+        return [yaml_path]
+    return [yaml_path, yaml_path.parent / image] if image else [yaml_path]
+
+
 def read_map(yaml_path: str | Path) -> tuple[GridSpec, np.ndarray]:
     """Read a map_server PGM+YAML pair (our own, or foreign with the same keys) → (spec, pixels y-up).
 
     Only binary PGM (P5) images are supported.
     """
     yaml_path = Path(yaml_path)
-    fields: dict[str, str] = {}
-    for line in yaml_path.read_text(encoding="utf-8").splitlines():
-        key, sep, value = line.partition(":")
-        if sep:
-            fields[key.strip()] = value.strip()
+    fields = _map_fields(yaml_path)
     try:
         image = yaml_path.parent / fields["image"]
         res = float(fields["resolution"])

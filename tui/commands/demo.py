@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +30,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.outputs import guard_outputs, output_path
+from tui.options import positive_float, seed
 
 GRID_SPACINGS = (0.99, 0.66)
 VISIT_S = 120.0  # the second visit's survey length (capped at --duration)
@@ -38,8 +41,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("demo", help="simulate → export → train → evaluate → report, headless",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="wifi-survey-demo", help="output directory (new or empty)")
-    p.add_argument("--duration", type=float, default=320.0, help="simulated survey seconds (default: 320)")
-    p.add_argument("--seed", type=int, default=1, help="simulator and training seed (default: 1)")
+    p.add_argument("--duration", type=positive_float, default=320.0,
+                   help="simulated survey seconds (default: 320)")
+    p.add_argument("--seed", type=seed, default=1, help="simulator and training seed (default: 1)")
     p.add_argument("--fast", action="store_true", help="smoke-test settings (fewer epochs, short grids)")
     p.add_argument("--pose", choices=("lidar", "odom"), default="lidar",
                    help="live pose estimator of the survey (default: lidar scan matching, like the paper)")
@@ -105,11 +109,12 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     from robot.gridsurvey import GridTiming, run_grid_survey, timing_model_text
     from robot.runner import headless_survey
 
-    if not duration_s > 0:
-        raise InputError("--duration must be positive")
-    out = Path(out_dir).expanduser()
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise InputError(f"--duration must be a positive number of seconds, got {duration_s}")
+    out = output_path(out_dir, "--out")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out} exists and is not empty; choose a new --out directory")
+    guard_outputs(directories=[out])
     out.mkdir(parents=True, exist_ok=True)
     step = _Steps(log or (lambda s: None))
     config = config or Config()

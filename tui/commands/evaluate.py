@@ -13,10 +13,11 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.evaluate import evaluate, read_truth
+from pipeline.evaluate import evaluate, read_truth, truth_sidecar_path
 from pipeline.fingerprints import read_csv
 from pipeline.metrics import PAPER_MAE_M
 from pipeline.modeldir import load, update_metrics
+from pipeline.outputs import guard_outputs
 from pipeline.plots import plot_error_cdf, plot_predictions
 from tui.commands.train import metrics_lines
 
@@ -34,6 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.plots is not None:
+        guard_outputs([Path(args.plots) / n for n in ("error_cdf.png", "predictions.png")],
+                      directories=[args.plots], inputs=[args.csv, truth_sidecar_path(args.csv)])
     localizer = load(args.model)
     table = read_csv(args.csv)
     truth = read_truth(args.csv, len(table))

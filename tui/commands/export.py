@@ -19,6 +19,7 @@ from pipeline.bagread import pose_source_help
 from pipeline.errors import InputError
 from pipeline.export import export_bag
 from pipeline.grid import DEFAULT_CELL_M
+from tui.options import positive_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -34,9 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     rules = "; ".join(f"{k}: {v}" for k, v in SCAN_TIME_RULES.items())
     p.add_argument("--scan-time", choices=SCAN_TIME_RULES, default=DEFAULT_SCAN_TIME,
                    help=f"the one time of a scan — {rules} (default: {DEFAULT_SCAN_TIME})")
-    p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP_S,
+    p.add_argument("--max-gap", type=positive_float, default=DEFAULT_MAX_GAP_S,
                    help=f"drop scans spanning a pose gap longer than this, s (default: {DEFAULT_MAX_GAP_S})")
-    p.add_argument("--cell", type=float, default=DEFAULT_CELL_M,
+    p.add_argument("--cell", type=positive_float, default=DEFAULT_CELL_M,
                    help=f"grid cell for the covered area, m (default: {DEFAULT_CELL_M})")
     p.add_argument("--hash-bssids", action="store_true",
                    help="privacy: replace BSSIDs by keyed hashes (stable for one --salt) in CSV + aps.csv")
@@ -49,10 +50,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.max_gap <= 0:
-        raise InputError(f"--max-gap must be positive, got {args.max_gap}")
-    if args.cell <= 0:
-        raise InputError(f"--cell must be positive, got {args.cell}")
     if args.salt is not None and not args.hash_bssids:
         raise InputError("--salt only makes sense with --hash-bssids")
     result = export_bag(args.bag, args.output, args.method, args.pose_source, force=args.force,

@@ -19,6 +19,9 @@ from pipeline.errors import InputError
 from pipeline.fingerprints import read_csv
 from pipeline.grid import DEFAULT_CELL_M
 from pipeline.heatmap import render_heatmap, render_locations, resolve_ap
+from pipeline.outputs import guard_outputs
+from pipeline.slam.mapio import map_files
+from tui.options import positive_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -27,7 +30,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("csv", help="fingerprint CSV (Timestamp,X_Pos,Y_Pos,<BSSIDs>)")
     p.add_argument("-o", "--output", required=True, help="PNG to write")
     p.add_argument("--ap", help="BSSID (CSV column) to draw (default: the AP heard most often)")
-    p.add_argument("--cell", type=float, default=DEFAULT_CELL_M,
+    p.add_argument("--cell", type=positive_float, default=DEFAULT_CELL_M,
                    help=f"cell size, m (default: {DEFAULT_CELL_M})")
     p.add_argument("--map", help="occupancy map YAML (ROS map_server format) to draw underneath")
     p.add_argument("--locations", action="store_true", help="draw all reference-point locations instead")
@@ -54,11 +57,9 @@ def _ssid(csv_path: Path, bssid: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.cell <= 0:
-        raise InputError(f"--cell must be positive, got {args.cell}")
-    out = Path(args.output)
-    if out.is_dir():
-        raise InputError(f"output is a directory: {out}")
+    csv = Path(args.csv)
+    (out,) = guard_outputs([args.output], inputs=[csv, csv.with_name("aps.csv"),
+                                                  *(map_files(args.map) if args.map else [])])
     if out.exists() and not args.force:
         raise InputError(f"output exists: {out} (use --force to overwrite)")
     table = read_csv(args.csv)

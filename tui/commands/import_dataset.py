@@ -19,6 +19,8 @@ import numpy as np
 from pipeline.datasets import NOT_DETECTED, read_public_csv, shared_ap_columns
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable, write_csv
+from pipeline.outputs import guard_outputs, output_path, writing
+from tui.options import finite_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -28,7 +30,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="fingerprint CSV to write")
     p.add_argument("--test", help="the dataset's second (test) CSV, written with the same AP columns")
     p.add_argument("--test-output", help="fingerprint CSV for --test")
-    p.add_argument("--not-detected", type=float, default=NOT_DETECTED,
+    p.add_argument("--not-detected", type=finite_float, default=NOT_DETECTED,
                    help=f"RSSI code meaning 'not heard' (default: {NOT_DETECTED:g})")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print a summary as JSON")
@@ -40,9 +42,10 @@ def _rows_path(csv: Path) -> Path:
 
 
 def _write(table: FingerprintTable, out: Path) -> dict:
-    write_csv(table, out)
-    if len(table.extras.columns):
-        table.extras.to_csv(_rows_path(out), index=False)
+    with writing(out):
+        write_csv(table, out)
+        if len(table.extras.columns):
+            table.extras.to_csv(_rows_path(out), index=False)
     heard = ~np.isnan(table.rssi)
     return {"csv": str(out), "rows": len(table), "ap_columns": len(table.bssids),
             "aps_heard": int(heard.any(axis=0).sum()), "mean_aps_per_row": float(heard.sum(axis=1).mean())
@@ -52,18 +55,15 @@ def _write(table: FingerprintTable, out: Path) -> dict:
 def run(args: argparse.Namespace) -> int:
     if (args.test is None) != (args.test_output is None):
         raise InputError("--test and --test-output go together")
-    jobs = [(Path(args.file), Path(args.output))]
+    jobs = [(Path(args.file), output_path(args.output, "--output"))]
     if args.test:
-        jobs.append((Path(args.test), Path(args.test_output)))
-    outs = [o for _, o in jobs]
-    if len(set(outs)) != len(outs):
-        raise InputError("--output and --test-output must differ")
-    for src, out in jobs:
+        jobs.append((Path(args.test), output_path(args.test_output, "--test-output")))
+    for src, _ in jobs:
         if not src.exists():
             raise InputError(f"no such file: {src}")
+    guard_outputs([p for _, out in jobs for p in (out, _rows_path(out))], inputs=[src for src, _ in jobs])
+    for _, out in jobs:
         for p in (out, _rows_path(out)):
-            if p.is_dir():
-                raise InputError(f"output is a directory: {p}")
             if p.exists() and not args.force:
                 raise InputError(f"output exists: {p} (use --force to overwrite)")
     columns = shared_ap_columns(*[s for s, _ in jobs]) if len(jobs) > 1 else None

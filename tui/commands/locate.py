@@ -22,6 +22,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.modeldir import Localizer, load
+from tui.options import positive_float, seed
 
 NS_PER_S = 1_000_000_000
 
@@ -76,10 +77,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--count", type=int, default=None,
                    help="stop after N scans (default: all of a bag; 10 live)")
     p.add_argument("--realtime", action="store_true", help="simulator: pace simulated time to the wall clock")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=seed, default=None,
                    help="simulator seed of this visit (default: [sim] seed + 1, so the scans' noise and "
                         "the robot's wheel slip differ from a survey recorded with the configured seed)")
-    p.add_argument("--timeout", type=float, default=10.0,
+    p.add_argument("--timeout", type=positive_float, default=10.0,
                    help="live: give up after this many seconds without a scan (default: 10)")
     p.add_argument("--json", action="store_true", help="one JSON object per scan (JSON lines)")
     p.set_defaults(run=run)

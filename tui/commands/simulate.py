@@ -13,8 +13,10 @@ import sys
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.outputs import guard_outputs, output_path
 from robot.config import load_config, replace_section
 from robot.recorder import STORAGES
+from tui.options import non_negative_float, positive_float, seed
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -22,15 +24,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "simulate", help="headless survey in the simulator (autopilot covering the room) → bag",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--duration", type=float, default=320.0, help="simulated seconds (default: 320)")
-    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: [sim] seed)")
+    p.add_argument("--duration", type=positive_float, default=320.0, help="simulated seconds (default: 320)")
+    p.add_argument("--seed", type=seed, default=None, help="simulator seed (default: [sim] seed)")
     p.add_argument("--out", "-o", required=True, help="bag directory to create (must not exist)")
     p.add_argument("--world", help="world TOML (default: [sim] world, else the packaged office)")
     p.add_argument("--storage", choices=sorted(STORAGES), default=None,
                    help="bag storage (default: [survey] storage, sqlite3)")
-    p.add_argument("--scan-period", type=float, default=None,
+    p.add_argument("--scan-period", type=non_negative_float, default=None,
                    help="seconds between WiFi scan starts (default: [wifi] period_s; 0 = back to back)")
-    p.add_argument("--speed", type=float, default=None, help="autopilot speed m/s (default: [survey])")
+    p.add_argument("--speed", type=positive_float, default=None,
+                   help="autopilot speed m/s (default: [survey])")
     p.add_argument("--robot-emulated", action="store_true",
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
                         "iw stand-in), in real time: takes --duration seconds")
@@ -43,9 +46,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--duration must be positive")
     if args.scan_period is not None and args.scan_period < 0:
         raise InputError("--scan-period must be >= 0")
-    out = Path(args.out).expanduser()
+    out = output_path(args.out, "--out")
     if out.exists():
         raise InputError(f"{out} exists already; not overwriting")
+    guard_outputs(directories=[out])
     config = load_config(getattr(args, "config", None))
     config = replace_section(config, "robot", backend="sim")
     if args.seed is not None:

@@ -23,6 +23,7 @@ import numpy as np
 
 from pipeline import bagread
 from pipeline.errors import BagError, InputError
+from pipeline.outputs import guard_outputs, output_path
 from pipeline.slam import tum
 from pipeline.slam.ate import ate
 from pipeline.slam.frontend import SlamParams
@@ -75,8 +76,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"no such bag: {bag_dir}")
     if args.import_tum and args.import_bag:
         raise InputError("give --import-tum or --import-bag, not both")
-    out_dir = Path(args.out) if args.out else (bag_dir if bag_dir.is_dir() else bag_dir.parent)
-    map_dir = Path(args.map_out) if args.map_out else out_dir
+    out_dir = (output_path(args.out, "--out") if args.out is not None
+               else (bag_dir if bag_dir.is_dir() else bag_dir.parent))
+    map_dir = output_path(args.map_out, "--map-out") if args.map_out is not None else out_dir
+    # The trajectory goes with the bag by design (export reads it from there); never onto a bag file.
+    written = [] if args.no_store else list(tum.sidecar_paths(out_dir))
+    guard_outputs([*written, *(map_dir / f"map.{ext}" for ext in ("pgm", "yaml", "png"))],
+                  inputs=[args.import_tum], bags=[bag_dir, args.import_bag], store_in_bag=bag_dir)
     summary: dict[str, Any] = {"bag": str(bag_dir)}
     result: OfflineResult | None = None
     if args.import_tum or args.import_bag:

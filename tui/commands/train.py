@@ -13,11 +13,12 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.evaluate import holdout_experiment, read_truth
+from pipeline.evaluate import holdout_experiment, read_truth, truth_sidecar_path
 from pipeline.features import NORMS, PAPER_FILL_DBM
 from pipeline.fingerprints import read_csv
 from pipeline.model import PAPER_HIDDEN
 from pipeline.modeldir import save
+from pipeline.outputs import guard_outputs
 from pipeline.splits import DEFAULT_BLOCK_M, SPLITS
 from pipeline.train import LOSSES, MODELS, EpochInfo, TrainConfig
 
@@ -84,6 +85,7 @@ def metrics_lines(result: dict[str, Any]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    guard_outputs(directories=[args.output], inputs=[args.csv, truth_sidecar_path(args.csv)])
     config = config_from_args(args)
     if not 0 <= args.test_fraction < 1:
         raise InputError(f"--test-fraction must be in [0, 1), got {args.test_fraction}")

@@ -19,7 +19,10 @@ and the CLI's `--pose-source` without changes here.
 from __future__ import annotations
 
 import importlib
+import shutil
+import sqlite3
 import struct
+import tempfile
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import suppress
@@ -37,6 +40,7 @@ from rosbags.typesys.base import TypesysError
 
 from pipeline import schema
 from pipeline.errors import BagError
+from pipeline.sqlitelog import WAL, applied_copy, message_count, pending_log
 from pipeline.trajectory import NS_PER_S, Trajectory, compose, invert, yaw_from_quaternion
 
 STORAGE_SUFFIXES = (".db3", ".mcap")
@@ -123,6 +127,9 @@ def _file_storages(reader: Reader) -> list[Any]:
     return list(getattr(storage, "storages", None) or [storage])
 
 
+_LOG_WORDS = {WAL: "SQLite write-ahead log", "journal": "SQLite rollback journal"}
+
+
 def _storage_files(directory: Path) -> list[Path]:
     return sorted(p for p in directory.iterdir() if p.suffix in STORAGE_SUFFIXES and p.is_file())
 
@@ -134,6 +141,7 @@ class Bag:
         self.path = Path(path)
         self._readers: list[Reader] = []
         self._store: Any = None
+        self._private: tempfile.TemporaryDirectory[str] | None = None  # copies with SQLite logs applied
         self.info = self._open()
 
     # --- opening -------------------------------------------------------------------------
@@ -159,6 +167,7 @@ class Bag:
             targets = [path]
         else:
             raise BagError(f"{path} is not a bag (expected a rosbag2 directory or a .db3/.mcap file)")
+        targets = self._with_logs_applied(targets, notes)
         try:
             for target in targets:
                 reader = Reader(target)
@@ -198,6 +207,56 @@ class Bag:
             notes=tuple(notes),
         )
 
+    def _with_logs_applied(self, targets: list[Path], notes: list[str]) -> list[Path]:
+        """The targets to hand to rosbags: when a `.db3` has an SQLite log beside it (a crash in
+        WAL mode, a torn transaction), a private copy of the bag with the log applied
+        (`pipeline.sqlitelog`); the user's files are only read."""
+        dbs = [f for t in targets for f in (_storage_files(t) if t.is_dir() else [t]) if f.suffix == ".db3"]
+        pending = {db: kind for db in dbs if (kind := pending_log(db)) is not None}
+        if not pending:
+            return targets
+        copies: dict[Path, Path] = {}
+        out = []
+        try:
+            self._private = tempfile.TemporaryDirectory(prefix="wifi-survey-bag-")
+            root = Path(self._private.name)
+            for target in targets:
+                if target.is_dir():  # metadata.yaml and every storage file, the logs applied
+                    into = root / target.name
+                    into.mkdir()
+                    shutil.copyfile(target / "metadata.yaml", into / "metadata.yaml")
+                    files = _storage_files(target)
+                    out.append(into)
+                else:
+                    into, files = root, [target]
+                for f in files:
+                    copies[f] = applied_copy(f, into) if f in pending else Path(shutil.copy(f, into))
+                if not target.is_dir():
+                    out.append(copies[target])
+        except OSError as exc:
+            self.close()
+            kinds = " and ".join(sorted({_LOG_WORDS[k] for k in pending.values()}))
+            raise BagError(f"bag {self.path}: its {kinds} holds data rosbags cannot read in place, and a "
+                           f"private copy to apply it failed ({exc.strerror or exc} in "
+                           f"{tempfile.gettempdir()}); run `wifi-survey recover {self.path}`, which applies "
+                           "it to the bag itself, or free space / set TMPDIR") from None
+        for db, kind in pending.items():
+            if kind == WAL:
+                try:
+                    total = message_count(copies[db])
+                    only = f"{total - message_count(db)} of {total} messages were only"
+                except sqlite3.DatabaseError:  # rosbags will name the damage when it opens the copy
+                    only = "messages were"
+                notes.append(
+                    f"{db.name}: {only} in SQLite's write-ahead log (left by a crash): read through a "
+                    "private copy with the log applied; the bag is unchanged (`wifi-survey recover` "
+                    "merges the log into it)")
+            else:
+                notes.append(f"{db.name}: a torn transaction ({db.name}-journal, left by a crash) was rolled "
+                             "back in a private copy; the bag is unchanged (`wifi-survey recover` rolls it "
+                             "back in the bag itself)")
+        return out
+
     def _storages(self) -> list[Any]:
         """The per-file storage readers (a directory reader holds one per split file)."""
         return [s for reader in self._readers for s in _file_storages(reader)]
@@ -226,6 +285,9 @@ class Bag:
             reader = self._readers.pop()
             with suppress(Exception):  # closing a half-open reader must not mask the real error
                 reader.close()
+        if self._private is not None:
+            self._private.cleanup()
+            self._private = None
 
     def __enter__(self) -> Bag:
         return self

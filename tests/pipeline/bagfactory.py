@@ -162,23 +162,15 @@ def make_survey(
 ALL_TOPICS = ("/wifi/scan", "/odom", "/tf", "/tf_static", "/survey/pose", "/sim/ground_truth")
 
 
-def write_bag(
-    path: Path,
+def survey_messages(
     survey: Survey,
     topics: Iterable[str] = ALL_TOPICS,
     *,
-    storage: str = "sqlite3",
     with_map_to_odom: bool = True,
     extra: Iterable[tuple[str, str, int, Any]] = (),
-    compression: str | None = None,
-) -> Path:
-    """Write the survey's `topics` (a subset of ALL_TOPICS) plus `extra` (topic, type, t_ns, msg).
-
-    `storage` "sqlite3" | "mcap"; `compression` None | "file" | "message" (zstd).
-    """
+) -> list[tuple[int, str, str, Any]]:
+    """(t_ns, topic, msgtype, message) of the survey's `topics` plus `extra`, in time order."""
     topics = set(topics)
-    store = schema.typestore()
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     msgs: list[tuple[int, str, str, Any]] = []
     tr, od = survey.truth, survey.odom
     for i, t_ns in enumerate(tr.stamps.tolist()):
@@ -210,6 +202,26 @@ def write_bag(
             msgs.append((end, "/wifi/scan", schema.WIFI_SCAN, wifi_scan(end, start, bss)))
     msgs.extend((t_ns, topic, msgtype, msg) for topic, msgtype, t_ns, msg in extra)
     msgs.sort(key=lambda m: m[0])
+    return msgs
+
+
+def write_bag(
+    path: Path,
+    survey: Survey,
+    topics: Iterable[str] = ALL_TOPICS,
+    *,
+    storage: str = "sqlite3",
+    with_map_to_odom: bool = True,
+    extra: Iterable[tuple[str, str, int, Any]] = (),
+    compression: str | None = None,
+) -> Path:
+    """Write the survey's `topics` (a subset of ALL_TOPICS) plus `extra` (topic, type, t_ns, msg).
+
+    `storage` "sqlite3" | "mcap"; `compression` None | "file" | "message" (zstd).
+    """
+    msgs = survey_messages(survey, topics, with_map_to_odom=with_map_to_odom, extra=extra)
+    store = schema.typestore()
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=8, storage_plugin=plugin)
     if compression:
         mode = CompressionMode.FILE if compression == "file" else CompressionMode.MESSAGE

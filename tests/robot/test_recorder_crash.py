@@ -15,7 +15,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline.schema import typestore
-from robot.recorder import recover_bag
+from robot.recovery import recover_bag
 from tests.shared_data import BAGS
 from tui.cli import main
 

@@ -1,10 +1,13 @@
-"""`wifi-survey recover BAG`: make a bag readable again after a crash or power loss.
+"""`wifi-survey recover BAG`: check a bag in full; repair what a crash, a power cut or a bad medium damaged.
 
-sqlite3 bags: SQLite replays the committed write-ahead log and rolls back a torn transaction;
-metadata.yaml is rebuilt from the database (topics, types, QoS, counts, time range).
-MCAP bags: every complete record is read from the truncated file, which is rewritten with its
-summary and footer (the original is kept as `<file>.crashed`); metadata.yaml is rebuilt.
-A bag that already opens is left alone unless --force.
+Nothing is written to a healthy bag (it stays byte-identical). Repairs keep what the bag said
+about itself (metadata version, ROS distribution, SQLite journal mode):
+sqlite3 bags: SQLite applies the committed write-ahead log / rolls back a torn transaction;
+metadata.yaml is rebuilt from the database (topics, types, QoS, counts, time range) when it is
+missing or wrong. A corrupt database is refused and left as it is.
+MCAP bags: every record that still reads is kept (chunks after a damaged spot found again through
+the summary's chunk index), the file is rewritten with a summary and footer (the original kept as
+`<file>.crashed`), and messages known lost are counted.
 """
 
 from __future__ import annotations
@@ -14,14 +17,16 @@ import errno
 import json
 
 from pipeline.errors import InputError
-from robot.recorder import recover_bag
+from robot.recovery import recover_bag
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("recover", help="make a bag readable again after a crash or power loss",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="bag directory")
-    p.add_argument("--force", action="store_true", help="rebuild metadata even if the bag opens")
+    p.add_argument("--force", action="store_true",
+                   help="accepted for compatibility: every bag is checked in full; a healthy one is never "
+                   "rewritten")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(run=run)
 
@@ -37,17 +42,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({
             "bag": str(report.path), "storage": report.storage, "action": report.action,
-            "message_count": report.message_count, "topics": report.topics,
-            "start_ns": report.start_ns, "end_ns": report.end_ns, "duration_s": report.duration_s,
-            "dropped_bytes": report.dropped_bytes,
+            "healthy": report.action == "intact", "damage": list(report.damage),
+            "message_count": report.message_count, "lost_messages": report.lost_messages,
+            "topics": report.topics, "start_ns": report.start_ns, "end_ns": report.end_ns,
+            "duration_s": report.duration_s, "dropped_bytes": report.dropped_bytes,
+            "metadata_version": report.version, "ros_distro": report.ros_distro,
         }, indent=2))
         return 0
-    verb = "already readable" if report.action == "intact" else "recovered"
-    print(f"{report.path}: {verb} ({report.storage}): {report.message_count} messages over "
-          f"{report.duration_s:.1f} s")
+    what = (f"{report.storage}, metadata v{report.version}, {report.ros_distro or 'distro not recorded'}): "
+            f"{report.message_count} messages over {report.duration_s:.1f} s")
+    if report.action == "intact":
+        print(f"{report.path}: healthy ({what}; nothing to repair")
+        return 0
+    lost = f", {report.lost_messages} known lost" if report.lost_messages else ""
+    print(f"{report.path}: repaired ({what} saved{lost}")
+    for damage in report.damage:
+        print(f"  damage: {damage}")
     for topic, n in report.topics.items():
         if n:
             print(f"  {topic:<20} {n}")
-    if report.dropped_bytes:
-        print(f"  ({report.dropped_bytes} bytes of a torn final record dropped)")
     return 0

@@ -1,0 +1,53 @@
+"""argparse types for numeric options: a value that cannot work is a usage error at parse time.
+
+`float("nan")` and `float("inf")` parse, and NaN slips through every `x <= 0` test (each
+comparison with NaN is false), so `--max-gap nan` used to reach numpy as an integer conversion
+and crash. These types refuse NaN and ±inf and check the sign; argparse turns their message
+into the verb's one-line usage error (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _bounded(rule: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        value = _number(text)
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
+        return value
+
+    parse.__name__ = rule.replace(" ", "_")  # argparse names the type in some messages
+    return parse
+
+
+finite_float = _bounded("a finite number", lambda v: True)
+positive_float = _bounded("a positive number", lambda v: v > 0)
+non_negative_float = _bounded("zero or a positive number", lambda v: v >= 0)
+
+
+SEED_MAX = 2**32 - 1  # numpy's and torch's seeds are unsigned; 32 bits fit every generator we seed
+
+
+def seed(text: str) -> int:
+    """A random seed: a whole number in [0, 2**32 - 1] (numpy refuses negative ones)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in [0, {SEED_MAX}], got {text!r}")
+    return value

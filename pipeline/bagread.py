@@ -58,6 +58,18 @@ _READ_ERRORS = (ReaderError, SerdeError, TypesysError, OSError, ValueError, KeyE
                 AssertionError, IndexError, TypeError)
 
 
+def _database_errors() -> tuple[type[BaseException], ...]:
+    try:
+        import apsw  # rosbags' sqlite3 reader
+
+        return (sqlite3.Error, apsw.Error)
+    except ImportError:
+        return (sqlite3.Error,)
+
+
+_DATABASE_ERRORS = _database_errors()
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
@@ -317,6 +329,9 @@ class Bag:
                     yield conn.topic, conn.msgtype, t_ns, raw
         except _READ_ERRORS as exc:
             raise BagError(f"bag {self.path}: damaged data ({_one_line(exc)})") from None
+        except _DATABASE_ERRORS as exc:  # a corrupt page met while reading (rosbags reads through apsw)
+            raise BagError(f"bag {self.path}: damaged database ({type(exc).__name__}: {_one_line(exc)}): "
+                           "reading stopped at a corrupt page (`wifi-survey recover` checks it)") from None
 
     def count(self, topic: str) -> int:
         """Messages actually yielded on `topic` (not the stored count)."""

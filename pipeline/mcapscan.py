@@ -116,10 +116,10 @@ class McapScan:
 
 @dataclass
 class _Chunk:
-    """A chunk as read: where it is and which messages it holds (to check the indexes against)."""
+    """A chunk as read: its length, and the messages it held (to check the indexes against)."""
 
     length: int
-    ok: bool
+    ok: bool  # decoded and every record inside read
     index: dict[int, set[tuple[int, int]]] = field(default_factory=dict)  # channel -> {(log time, offset)}
 
 
@@ -165,8 +165,9 @@ def _message(body: bytes) -> Message:
     return cid, log_time, m.rest()
 
 
-def _read_chunk(scan: McapScan, body: bytes) -> _Chunk:
-    """The chunk's definitions and messages into `scan`; ok False (nothing added) when it does not decode."""
+def _read_chunk(scan: McapScan, body: bytes, at: int) -> _Chunk:
+    """The chunk's definitions and messages into `scan`, record by record: a damaged record costs
+    itself, a break in the framing the rest of the chunk, a failed checksum or decoding all of it."""
     from rosbags.rosbag2.storage_mcap import decompress
 
     chunk = _Chunk(len(body) + 9, ok=False)
@@ -178,23 +179,24 @@ def _read_chunk(scan: McapScan, body: bytes) -> _Chunk:
         if size > _MAX_CHUNK:
             return chunk
         raw = decompress(packed, compression, size, crc)
-        inner = McapScan()
-        messages = []
-        for op, rec, start, _next in _records(raw, 0, len(raw)):
-            if op is None:
-                return chunk
-            if op in (_SCHEMA, _CHANNEL):
-                _definition(inner, op, rec)
-            elif op == _MESSAGE:
-                message = _message(rec)
-                messages.append(message)
-                chunk.index.setdefault(message[0], set()).add((message[1], start))
     except Exception:  # _Bad, a checksum or size mismatch, a decompressor's own error: the chunk is lost
         return chunk
-    scan.schemas.update(inner.schemas)
-    scan.channels.update(inner.channels)
-    scan.messages.extend(messages)
     chunk.ok = True
+    for op, rec, start, _next in _records(raw, 0, len(raw)):
+        if op is None:
+            scan.damage.append(f"the records of the chunk at byte {at} are unreadable from its byte {start}")
+            chunk.ok = False
+            break
+        try:
+            if op in (_SCHEMA, _CHANNEL):
+                _definition(scan, op, rec)
+            elif op == _MESSAGE:
+                message = _message(rec)
+                scan.messages.append(message)
+                chunk.index.setdefault(message[0], set()).add((message[1], start))
+        except _Bad:
+            scan.damage.append(f"a damaged {_OP_NAMES[op]} record in the chunk at byte {at}")
+            chunk.ok = False
     return chunk
 
 
@@ -253,15 +255,16 @@ def scan_mcap(data: bytes) -> McapScan:
             elif op == _MESSAGE:
                 scan.messages.append(_message(body))
             elif op == _CHUNK:
-                last = chunks[start] = _read_chunk(scan, body)
-                if not last.ok:
+                last = chunks[start] = _read_chunk(scan, body, start)
+                if not last.ok and not last.index:
                     bad_chunks += 1
                     continue
             elif op == _MESSAGE_INDEX:
                 cid, entries = _index_entries(body)
+                have = last.index.get(cid, set()) if last is not None else set()
                 if last is not None and not last.ok:
-                    scan.lost += len(entries)
-                elif last is None or entries != last.index.get(cid, set()):
+                    scan.lost += len(entries - have)  # listed, but not among what was read
+                elif last is None or entries != have:
                     bad_indexes += 1
             elif op == _METADATA:
                 b = _Body(body)
@@ -334,8 +337,8 @@ def _hidden_chunk(scan: McapScan, data: bytes, offset: int, length: int, chunks:
     """The chunk record the chunk index places at `offset` (after a break in the framing)."""
     for op, body, _start, _next in _records(data, offset, offset + length):
         if op == _CHUNK:
-            chunks[offset] = _read_chunk(scan, body)
-            if chunks[offset].ok:
+            chunks[offset] = _read_chunk(scan, body, offset)
+            if chunks[offset].index or chunks[offset].ok:
                 scan.kept_bytes += length
                 return
         break

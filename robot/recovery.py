@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import sqlite3
 import tempfile
@@ -47,6 +48,7 @@ from pipeline.sqlitelog import JOURNAL, WAL, applied_copy, message_count, pendin
 from robot.recorder import DEFAULT_VERSION, fsync_dir
 
 OUR_DISTRO = "rosbags"  # what rosbags (and so our recorder) writes as ros_distro / schema distro
+_V9_QOS = re.compile(r"history:\s*[a-z_]+")  # version 9 writes QoS policies by name, earlier ones as numbers
 
 
 @dataclass(frozen=True)
@@ -299,8 +301,11 @@ def _examine_sqlite(db: Path, scratch: Path) -> _Storage:
         try:
             check = conn.execute("PRAGMA quick_check").fetchall()
             if check != [("ok",)]:
-                raise BagError(f"{db}: the database is damaged (SQLite quick_check: {check[0][0]}); "
-                               "recover cannot rebuild a corrupt SQLite file, the bag was left as it is")
+                problems = [ln for row in check for ln in str(row[0]).splitlines()
+                            if not ln.startswith("***")] or ["failed"]
+                raise BagError(f"{db}: the database is damaged (SQLite quick_check: {problems[0]}, "
+                               f"{len(problems)} problem(s)); recover cannot rebuild a corrupt SQLite file, "
+                               "the bag was left as it is (`sqlite3 FILE .recover` salvages rows)")
             state = _sqlite_tables(conn, db)
         finally:
             conn.close()
@@ -353,11 +358,16 @@ def _apply_sqlite_repair(db: Path, repair: _SqliteRepair, meta: dict[str, Any]) 
 
 # ====================================================================== MCAP
 def _mcap_identity(scan: McapScan) -> _Identity:
+    """The `rosbag2` metadata record's version and ROS_DISTRO (written at close); after a crash,
+    version 9 when the channels' QoS use its names (`history: keep_last`; earlier ones numbers)."""
     record = scan.metadata.get("rosbag2", {})
     inner = _load_yaml(record.get("serialized_metadata", "")) if record else None
     identity = _identity_of(inner) if isinstance(inner, dict) and isinstance(inner.get("version"), int) \
         else _Identity()
     identity.ros_distro = record.get("ROS_DISTRO") or identity.ros_distro
+    if identity.version is None and any(_V9_QOS.search(meta.get("offered_qos_profiles", ""))
+                                        for _t, _e, _s, meta in scan.channels.values()):
+        identity.version = 9
     return identity
 
 

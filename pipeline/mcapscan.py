@@ -82,15 +82,6 @@ class _Body:
             out[key] = inner.string()
         return out
 
-    def counts(self) -> dict[int, int]:
-        """A map<uint16, uint64> (channel → count or offset)."""
-        inner = _Body(self.take(self.u32()))
-        out: dict[int, int] = {}
-        while inner.pos < len(inner.data):
-            key = inner.u16()
-            out[key] = inner.u64()
-        return out
-
     def rest(self) -> bytes:
         return self.take(len(self.data) - self.pos)
 

@@ -55,11 +55,13 @@ def is_bag_file(path: Path) -> bool:
 
 
 def bag_directory(bag: str | Path) -> Path | None:
-    """The directory a bag lives in as a whole: the bag itself, or the directory of a bare
-    storage file that holds a metadata.yaml (None for a storage file lying among other files)."""
+    """The directory a bag lives in as a whole: the bag itself (a directory holding a metadata.yaml
+    or a storage file), or the directory of a bare storage file that holds a metadata.yaml.
+    None for a storage file lying among other files, or a directory that is no bag (reading it
+    fails with its own message)."""
     p = Path(bag).expanduser()
     if p.is_dir():
-        return p
+        return p if any(is_bag_file(f) for f in p.iterdir()) else None
     if (p.parent / BAG_METADATA).is_file():
         return p.parent
     return None

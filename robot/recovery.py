@@ -371,14 +371,37 @@ def _mcap_identity(scan: McapScan) -> _Identity:
     return identity
 
 
+def _digest(msgtype: str, msgdef: str) -> str | None:
+    """The type hash rosbags' writer needs (None: a definition a damaged medium garbled)."""
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys.store import Typestore
+
+    store = schema.typestore()
+    if msgtype in store.types:
+        return store.hash_rihs01(msgtype)
+    try:  # a foreign type: hash it from the embedded definition
+        foreign = Typestore()
+        foreign.register(get_types_from_msg(msgdef, msgtype))
+        return foreign.hash_rihs01(msgtype)
+    except Exception:  # rosbags' TypesysError and parser errors on garbled text
+        return None
+
+
 def _examine_mcap(path: Path) -> _Storage:
     try:
         scan = scan_mcap(path.read_bytes())
     except NotMcap as exc:
         raise BagError(f"{path}: not an MCAP file ({exc}); the bag was left as it is") from None
-    # Only a channel whose schema survived can be written again (the definition describes it).
-    usable = {cid for cid, (_t, _e, sid, _m) in scan.channels.items() if sid in scan.schemas}
-    counts: dict[int, int] = dict.fromkeys(usable, 0)
+    # Only a channel whose definition survived and parses can be written again.
+    digests: dict[int, str] = {}
+    for cid, (topic, _enc, sid, _meta) in scan.channels.items():
+        if sid in scan.schemas:
+            digest = _digest(scan.schemas[sid][0], scan.schemas[sid][2])
+            if digest is None:
+                scan.damage.append(f"the message definition of {topic!r} is unreadable")
+            else:
+                digests[cid] = digest
+    counts: dict[int, int] = dict.fromkeys(digests, 0)
     start, end, orphans = 2**63 - 1, 0, 0
     for cid, log_time, _data in scan.messages:
         if cid in counts:
@@ -390,20 +413,17 @@ def _examine_mcap(path: Path) -> _Storage:
         scan.damage.append(f"{orphans} message(s) of a channel whose definition did not survive")
     topics = [_Topic(topic, scan.schemas[sid][0], encoding, meta.get("offered_qos_profiles", ""),
                      meta.get("topic_type_hash", ""), counts[cid])
-              for cid, (topic, encoding, sid, meta) in scan.channels.items() if cid in usable]
+              for cid, (topic, encoding, sid, meta) in scan.channels.items() if cid in digests]
     state = _Storage(path, topics, start if any(counts.values()) else 0, end, damage=scan.damage,
                      identity=_mcap_identity(scan), lost=scan.lost + orphans,
                      dropped_bytes=0 if not scan.damage else max(0, scan.data_end - scan.kept_bytes))
-    state.repair = scan
+    state.repair = (scan, digests)
     return state
 
 
 def _rebuild_mcap(bag: Path, state: _Storage, version: int) -> None:
     """A new MCAP from the records that read (rosbags' writer); the original kept as `.crashed`."""
-    from rosbags.typesys import get_types_from_msg
-    from rosbags.typesys.store import Typestore
-
-    scan: McapScan = state.repair
+    scan, digests = state.repair
     mcap = state.file
     tmp_root = bag / ".recover-tmp"
     shutil.rmtree(tmp_root, ignore_errors=True)
@@ -412,19 +432,11 @@ def _rebuild_mcap(bag: Path, state: _Storage, version: int) -> None:
     try:
         writer = Writer(out_bag, version=9 if version >= 9 else 8, storage_plugin=StoragePlugin.MCAP)
         writer.open()
-        store = schema.typestore()
         conns: dict[int, Any] = {}
         try:
-            for cid, (topic, encoding, sid, meta) in scan.channels.items():
-                if sid not in scan.schemas:
-                    continue  # no definition survived: counted as lost by _examine_mcap
+            for cid, digest in digests.items():
+                topic, encoding, sid, meta = scan.channels[cid]
                 msgtype, _enc, msgdef = scan.schemas[sid]
-                if msgtype in store.types:
-                    digest = store.hash_rihs01(msgtype)
-                else:  # a foreign type: hash it from the embedded definition
-                    foreign = Typestore()
-                    foreign.register(get_types_from_msg(msgdef, msgtype))
-                    digest = foreign.hash_rihs01(msgtype)
                 conns[cid] = writer.add_connection(
                     topic, msgtype, msgdef=msgdef, rihs01=digest, serialization_format=encoding,
                     offered_qos_profiles=_qos(meta.get("offered_qos_profiles", "")))
@@ -436,15 +448,13 @@ def _rebuild_mcap(bag: Path, state: _Storage, version: int) -> None:
             with contextlib.suppress(Exception):
                 writer.abort()
             raise
-        if not conns:
-            raise BagError(f"{mcap}: no channel with its schema survived; nothing to recover "
-                           "(the bag was left as it is)")
         mcap.replace(_crashed_name(mcap))
         (out_bag / f"{mcap.stem}.mcap").replace(mcap)
-    except Exception as exc:
-        if isinstance(exc, (BagError, OSError)):
-            raise
-        raise BagError(f"{mcap}: the salvaged records do not make a bag ({type(exc).__name__}: {exc}); "
+    except (BagError, OSError):
+        raise
+    except Exception as exc:  # rosbags' writer refusing what was salvaged
+        why = (str(exc).strip().splitlines() or [""])[0]
+        raise BagError(f"{mcap}: the salvaged records do not make a bag ({type(exc).__name__}: {why}); "
                        "the bag was left as it is") from None
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)

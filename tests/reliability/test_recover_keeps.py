@@ -180,3 +180,18 @@ def test_every_crc_protected_overwrite_is_detected(made, tmp_path: Path) -> None
         report = recover_bag(bag)
         assert report.action == "rebuilt" and report.damage, seed
         assert report.message_count + report.lost_messages <= 2336
+
+
+def test_a_corrupt_database_is_one_line_and_left_alone(made, tmp_path: Path, capsys) -> None:
+    bag = shutil.copytree(made["ours"], tmp_path / "corrupt")
+    damaged_bags.overwrite_random(next(bag.glob("*.db3")), 64, 5, start=4096)
+    before = tree(bag)
+    said = []
+    for argv in (["recover", str(bag)], ["export", str(bag), "-o", str(tmp_path / "fp.csv")]):
+        capsys.readouterr()
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "internal error" not in err, err
+        said.append(err)
+    assert "quick_check" in said[0] and "left as it is" in said[0] and "damaged database" in said[1]
+    assert tree(bag) == before

@@ -51,7 +51,9 @@ def test_bad_world_and_bad_options_exit_2(tmp_path: Path, capsys) -> None:
     assert main(["simulate", "--duration", "1", "--out", str(tmp_path / "a"), "--world", str(bad)]) == 2
     missing = str(tmp_path / "no")
     assert main(["simulate", "--duration", "1", "--out", str(tmp_path / "b"), "--world", missing]) == 2
-    assert main(["simulate", "--duration", "0", "--out", str(tmp_path / "c")]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse's own usage error (tui.options), one line, exit 2
+        main(["simulate", "--duration", "0", "--out", str(tmp_path / "c")])
+    assert exc.value.code == 2
     cfg = tmp_path / "c.toml"
     cfg.write_text("[survey]\nstorage = 5\n")
     assert main(["--config", str(cfg), "simulate", "--duration", "1", "--out", str(tmp_path / "d")]) == 2

@@ -31,7 +31,7 @@ def save_png(fig: Any, path: str | Path, **savefig: Any) -> Path:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, **savefig)
+        fig.savefig(path, **{"format": "png", **savefig})  # PNG whatever the name ends in (`-o map.out`)
     except OSError as exc:
         raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return path

@@ -82,6 +82,7 @@ class TrainConfig:
             (all(1 <= h <= MAX_HIDDEN for h in self.hidden) and len(self.hidden) > 0,
              f"hidden layer sizes must be in [1, {MAX_HIDDEN}], got {self.hidden}"),
             (0 <= self.seed <= 2**32 - 1, f"seed must be in [0, {2**32 - 1}], got {self.seed}"),
+            (math.isfinite(self.fill_value), f"fill value must be a finite dBm value, got {self.fill_value}"),
         ]
         for ok, message in checks:
             if not ok:

@@ -165,6 +165,7 @@ def bad_option_commands(inputs: dict[str, Path], tmp_path: Path) -> list[list[st
         ["train", csv, "-o", str(out / "m1"), "--epochs", "1", "--lr", "inf"],
         ["train", csv, "-o", str(out / "m2"), "--model", "knn", "--seed", "-1"],
         ["train", csv, "-o", str(out / "m3"), "--hidden", "100000000,1000000"],
+        ["train", csv, "-o", str(out / "m5"), "--fill=-inf"],
         ["train", csv, "-o", str(out / "m4"), "--model", "knn", "--split", "block", "--block-size", "nan"],
         ["evaluate", model, csv, "--plots", ""], ["evaluate", model, csv, "--plots", UNWRITABLE],
         ["import", csv, "-o", ""], ["import", csv, "-o", str(out / "i.csv"), "--not-detected", "nan"],
@@ -203,3 +204,10 @@ def test_a_1e308_coordinate_is_one_line_not_an_overflow(inputs, tmp_path: Path, 
     with pytest.raises(InputError, match="finite"):
         GridSpec.covering(np.array([[0.0, 0.0], [np.nan, 1.0]]))
     assert GridSpec.covering(np.array([[0.0, 0.0], [3.0, 2.0]]), 1.0).shape == (3, 4)
+
+
+def test_a_heatmap_named_anything_is_a_png(inputs, tmp_path: Path) -> None:
+    """`-o map.out` used to reach matplotlib as a format name: internal error."""
+    out = tmp_path / "heatmap.out"
+    assert main(["heatmap", str(inputs["csv"]), "-o", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -120,6 +120,12 @@ def _jsonl_count(n: int) -> Callable[[Run], str | None]:
     return check
 
 
+def _png(path: Path) -> Callable[[Run], str | None]:
+    def check(run: Run) -> str | None:
+        return None if path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" else f"{path} is not a PNG"
+    return check
+
+
 def _tiny_map(directory: Path) -> None:
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "m.pgm").write_bytes(b"P5\n2 2\n255\n" + bytes([0, 254, 254, 205]))
@@ -337,6 +343,8 @@ def cases(ws: Workspace) -> list[Case]:
         Case("export_cell_inf", ["export", str(bag), "-o", fp, "--cell", "inf"]),
         Case("heatmap_output_empty", ["heatmap", str(csv), "-o", ""]),
         Case("heatmap_output_unwritable", ["heatmap", str(csv), "-o", f"{UNWRITABLE}/h.png"]),
+        Case("heatmap_output_odd_suffix", ["heatmap", str(csv), "-o", str(o / "x/h.out")], expect="ok",
+             outputs=[o / "x/h.out"], check=_png(o / "x/h.out")),
         Case("heatmap_cell_nan", ["heatmap", str(csv), "-o", str(o / "x/h.png"), "--cell", "nan"]),
         Case("heatmap_1e308_coordinate", ["heatmap", str(o / "huge/fp.csv"), "-o", str(o / "x/h2.png")],
              setup=_copy(ws, csv, "data_safety/huge/fp.csv", _huge_coordinate(csv))),
@@ -348,6 +356,8 @@ def cases(ws: Workspace) -> list[Case]:
                                      "--seed", "-1"]),
         Case("train_hidden_huge", ["train", str(csv), "-o", str(o / "x/m3"), "--hidden",
                                    "100000000,1000000"]),
+        Case("train_fill_minus_inf", ["train", str(csv), "-o", str(o / "x/m4"), "--epochs", "2",
+                                      "--fill=-inf"]),
         Case("evaluate_plots_empty", ["evaluate", str(model), str(csv), "--plots", ""]),
         Case("evaluate_plots_unwritable", ["evaluate", str(model), str(csv), "--plots", UNWRITABLE]),
         Case("import_output_empty", ["import", str(public), "-o", ""]),

@@ -54,7 +54,7 @@ def test_concurrent_crashes_keep_both_tracebacks(tmp_path: Path) -> None:
     import time
 
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "PYTHONPATH": str(ROOT)}
-    at = str(time.time() + 3.0)
+    at = str(time.time() + 2.0)
     procs = [subprocess.Popen([sys.executable, "-c", CRASHER, at, name], env=env, cwd=ROOT,
                               stderr=subprocess.PIPE, text=True) for name in ("one", "two")]
     errs = [p.communicate(timeout=60)[1] for p in procs]

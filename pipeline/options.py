@@ -45,6 +45,7 @@ METRICS = ("euclidean", "manhattan", "braycurtis")
 # pipeline.train
 MODELS = ("auto", "dnn", "knn", "wknn")
 LOSSES = ("mse", "mae")
+MAX_HIDDEN = 8192  # units per layer: a 8192² float32 weight matrix is 268 MB; more would not fit
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,8 @@ class TrainConfig:
             (self.epochs >= 1, f"epochs must be >= 1, got {self.epochs}"),
             (self.patience >= 1, f"patience must be >= 1, got {self.patience}"),
             (self.batch_size >= 1, f"batch size must be >= 1, got {self.batch_size}"),
-            (self.lr > 0, f"learning rate must be positive, got {self.lr}"),
+            (self.lr > 0 and math.isfinite(self.lr),
+             f"learning rate must be a finite positive number, got {self.lr}"),
             (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
             (self.k >= 1, f"k must be >= 1, got {self.k}"),
             (self.metric in METRICS, f"unknown distance {self.metric!r} (choose from {', '.join(METRICS)})"),
@@ -95,10 +97,11 @@ class TrainConfig:
              f"cross-validation groups must be block, location or session, got {self.cv_split!r}"),
             (math.isfinite(self.block_m) and self.block_m > 0,
              f"block size must be positive, got {self.block_m}"),
-            (math.isfinite(self.lr), f"learning rate must be finite, got {self.lr}"),
             (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
-            (all(h >= 1 for h in self.hidden) and len(self.hidden) > 0,
-             f"hidden layer sizes must be positive, got {self.hidden}"),
+            (all(1 <= h <= MAX_HIDDEN for h in self.hidden) and len(self.hidden) > 0,
+             f"hidden layer sizes must be in [1, {MAX_HIDDEN}], got {self.hidden}"),
+            (0 <= self.seed <= 2**32 - 1, f"seed must be in [0, {2**32 - 1}], got {self.seed}"),
+            (math.isfinite(self.fill_value), f"fill value must be a finite dBm value, got {self.fill_value}"),
         ]
         for ok, message in checks:
             if not ok:

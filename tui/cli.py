@@ -12,6 +12,7 @@ import importlib
 import importlib.util
 import os
 import sys
+import time
 import traceback
 import warnings
 from pathlib import Path
@@ -73,9 +74,26 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
         out.write("".join(sanitize_for_terminal(ln) + "\n" for ln in text.splitlines()))
 
 
-def crash_log_path() -> Path:
-    base = Path(os.environ.get("XDG_CACHE_HOME", "~/.cache")).expanduser()
-    return base / "wifi-survey" / "crash.log"
+def crash_log_dir() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME", "~/.cache")).expanduser() / "wifi-survey"
+
+
+def write_crash_log(text: str) -> Path:
+    """A new file per crash, `crash-<local time>-<pid>[-n].log`, created exclusively: concurrent
+    runs (and two crashes of one process in the same millisecond) never overwrite each other."""
+    directory = crash_log_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    now = time.time()
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now)) + f".{int(now % 1 * 1000):03d}"
+    for n in range(1, 1000):
+        path = directory / f"crash-{stamp}-{os.getpid()}{'' if n == 1 else f'-{n}'}.log"
+        try:
+            with path.open("x", encoding="utf-8") as fh:
+                fh.write(text)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free crash log name in {directory}")
 
 
 OWN_PACKAGES = ("tui", "robot", "pipeline")
@@ -180,11 +198,8 @@ def main(argv: list[str] | None = None) -> int:
         if package is not None:  # not a bug: an install without one of the dependencies
             print(error_line(args.verb, missing_dependency_line(package)), file=sys.stderr)
             return EXIT_USAGE
-        log = crash_log_path()
         try:
-            log.parent.mkdir(parents=True, exist_ok=True)
-            with log.open("a", encoding="utf-8") as fh:
-                traceback.print_exc(file=fh)
+            log = write_crash_log(f"argv: {argv!r}\n{traceback.format_exc()}")
             where = f" (traceback in {log})"
         except OSError:
             where = ""

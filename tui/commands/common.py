@@ -1,33 +1,9 @@
-"""Pieces the training verbs share: output-path checks, the progress bar."""
+"""The progress bar of the training verbs (train, and what the demo trains)."""
 
 from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator
-from pathlib import Path
-
-from pipeline.errors import InputError
-
-
-def check_new_output(
-    path: str | Path, force: bool, *, inputs: list[str | Path], kind: str = "output"
-) -> Path:
-    """Refuse an output that exists (unless `force`) or that is one of the inputs (even with it).
-
-    Raises:
-        InputError: one line naming the path.
-    """
-    out = Path(path)
-    if not str(path).strip():
-        raise InputError(f"empty {kind} path")
-    resolved = out.resolve()
-    for item in inputs:
-        src = Path(item).resolve()
-        if resolved == src or src in resolved.parents or resolved in src.parents:
-            raise InputError(f"{kind} {out} is, contains or is inside the input {item}: choose another path")
-    if out.exists() and not force:
-        raise InputError(f"{kind} exists: {out} (use --force to replace it)")
-    return out
 
 
 @contextlib.contextmanager

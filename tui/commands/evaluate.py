@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from pipeline.options import PAPER_MAE_M
+from pipeline.outputs import guard_outputs
 from tui.commands.train import metrics_lines
 from tui.jsonout import print_json
 
@@ -49,12 +50,15 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.dataset import read_dataset
     from pipeline.errors import InputError
     from pipeline.evaluate import evaluate, truth_from_extras
+    from pipeline.fingerprints import rows_path
     from pipeline.modeldir import load, update_metrics
     from pipeline.plots import plot_error_cdf, plot_predictions_by_floor
 
     record_key = args.record_as or (Path(args.csv).name if args.record else None)
     if record_key is not None and not record_key.strip():
         raise InputError("--record-as needs a name")
+    if args.plots is not None:
+        guard_outputs(directories=[args.plots], inputs=[args.csv, rows_path(args.csv)])
     localizer = load(args.model)
     if record_key is not None and record_key in localizer.meta.get("metrics", {}):
         raise InputError(

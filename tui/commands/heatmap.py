@@ -22,8 +22,10 @@ from pipeline.options import DEFAULT_CELL_M
 
 if TYPE_CHECKING:
     from pipeline.fingerprints import FingerprintTable
+from pipeline.outputs import guard_outputs
 from pipeline.text import unescape_ssid
 from tui.jsonout import print_json
+from tui.options import positive_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("csv", help="fingerprint CSV (Timestamp,X_Pos,Y_Pos,<BSSIDs>)")
     p.add_argument("-o", "--output", required=True, help="PNG to write")
     p.add_argument("--ap", help="BSSID (CSV column) to draw (default: the AP heard most often)")
-    p.add_argument("--cell", type=float, default=DEFAULT_CELL_M,
+    p.add_argument("--cell", type=positive_float, default=DEFAULT_CELL_M,
                    help=f"cell size, m (default: {DEFAULT_CELL_M})")
     p.add_argument("--map", help="occupancy map YAML (ROS map_server format) to draw underneath")
     p.add_argument("--locations", action="store_true", help="draw all reference-point locations instead")
@@ -120,19 +122,19 @@ def run(args: argparse.Namespace) -> int:
 
     from pipeline.fingerprints import read_csv
     from pipeline.heatmap import ap_counts, resolve_ap
+    from pipeline.slam.mapio import map_files
 
-    if args.cell <= 0:
-        raise InputError(f"--cell must be positive, got {args.cell}")
-    csv, out = Path(args.csv), Path(args.output)
+    csv = Path(args.csv)
+    inputs = [csv, csv.with_name("aps.csv"), *(map_files(args.map) if args.map else [])]
+    (out,) = guard_outputs([args.output], inputs=inputs)
     table = read_csv(csv)
     jobs = floor_jobs(table, csv, out, args.floor)
     per_floor = len(jobs) > 1
     if per_floor and args.map:
         raise InputError("--map is one floor's map: choose the floor with --floor "
                          f"(the CSV's floors: {', '.join(str(f) for _, _, f in jobs)})")
+    guard_outputs([png for png, _, _ in jobs], inputs=inputs)
     for png, _, _ in jobs:
-        if png.is_dir():
-            raise InputError(f"output is a directory: {png}")
         if png.exists() and not args.force:
             raise InputError(f"output exists: {png} (use --force to overwrite)")
     # An unknown AP, or one never heard on any floor: refused before anything is drawn.

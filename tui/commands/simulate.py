@@ -13,10 +13,12 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.outputs import guard_outputs, output_path
 from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section, rules
 from tui.commands.drive import add_floor_options, apply_floor_options
 from tui.jsonout import print_json
+from tui.options import non_negative_float, positive_float, seed
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -24,15 +26,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "simulate", help="headless survey in the simulator (autopilot covering the room) → bag",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--duration", type=float, default=320.0, help="simulated seconds (default: 320)")
-    p.add_argument("--seed", type=int, default=None, help="simulator seed (default: [sim] seed)")
+    p.add_argument("--duration", type=positive_float, default=320.0, help="simulated seconds (default: 320)")
+    p.add_argument("--seed", type=seed, default=None, help="simulator seed (default: [sim] seed)")
     p.add_argument("--out", "-o", required=True, help="bag directory to create (must not exist)")
     p.add_argument("--world", help="world TOML (default: [sim] world, else the packaged office)")
     p.add_argument("--storage", choices=sorted(rules()["survey", "storage"].options), default=None,
                    help="bag storage (default: [survey] storage, sqlite3)")
-    p.add_argument("--scan-period", type=float, default=None,
+    p.add_argument("--scan-period", type=non_negative_float, default=None,
                    help="seconds between WiFi scan starts (default: [wifi] period_s; 0 = back to back)")
-    p.add_argument("--speed", type=float, default=None, help="autopilot speed m/s (default: [survey])")
+    p.add_argument("--speed", type=positive_float, default=None,
+                   help="autopilot speed m/s (default: [survey])")
     p.add_argument("--start-time", help=START_TIME_HELP)
     p.add_argument("--robot-emulated", action="store_true",
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
@@ -47,12 +50,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--duration must be positive")
     if args.scan_period is not None and args.scan_period < 0:
         raise InputError("--scan-period must be >= 0")
-    out = Path(args.out).expanduser()
+    out = output_path(args.out, "--out")
     if out.exists():
         raise InputError(f"{out} exists already; not overwriting")
     if args.robot_emulated and args.start_time is not None:
         raise InputError("--start-time: --robot-emulated runs in real time, stamped by the wall clock")
     start_ns = parse_start_time(args.start_time)
+    guard_outputs(directories=[out])
     config = load_config(getattr(args, "config", None))
     config = replace_section(config, "robot", backend="sim")
     if args.seed is not None:

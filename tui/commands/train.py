@@ -30,7 +30,8 @@ from pipeline.options import (
     SPLITS,
     TrainConfig,
 )
-from tui.commands.common import check_new_output, rich_progress
+from pipeline.outputs import guard_outputs
+from tui.commands.common import rich_progress
 from tui.jsonout import print_json
 
 PAPER_HIDDEN_TEXT = "256,128,32"
@@ -243,6 +244,7 @@ def print_report(report: dict[str, Any], out: Any = None) -> None:
 def run(args: argparse.Namespace) -> int:
     from pipeline.dataset import read_dataset
     from pipeline.evaluate import truth_from_extras
+    from pipeline.fingerprints import rows_path
     from pipeline.modeldir import save
     from pipeline.trainrun import run_training
 
@@ -251,7 +253,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--test-fraction must be in [0, 1), got {args.test_fraction}")
     if not 1 <= args.seeds <= 100:
         raise InputError(f"--seeds must be between 1 and 100, got {args.seeds}")
-    check_new_output(args.output, args.force, inputs=[args.csv], kind="model directory")
+    guard_outputs(directories=[args.output], inputs=[args.csv, rows_path(args.csv)])
+    if Path(args.output).exists() and not args.force:
+        raise InputError(f"model directory exists: {args.output} (use --force to replace it)")
     table = read_dataset(args.csv)
     truth = truth_from_extras(table)
     with rich_progress(enabled=not args.json) as progress:

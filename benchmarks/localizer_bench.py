@@ -247,6 +247,34 @@ def big(work: Path) -> dict[str, Any]:
     }
 
 
+def split_study(name: str, work: Path) -> list[dict[str, Any]]:
+    """Every model on the paper's random split, the honest ones, and the test file (docs/models.md)."""
+    d = work / name
+    train = read_dataset(d / "train.csv")
+    test = read_dataset(d / "test.csv") if (d / "test.csv").exists() else None
+    tuned, _ = tuned_wknn(train)
+    models = {"auto": TrainConfig(), "dnn (paper)": TrainConfig(model="dnn"),
+              "knn k=3 (untuned)": TrainConfig(model="knn"), "tuned WKNN": tuned}
+    rows = []
+    for label, cfg in models.items():
+        row: dict[str, Any] = {"set": name, "model": label}
+        for kind in ("random", "location", "block"):
+            exp = holdout_experiment(train, cfg, kind, truth=truth_from_extras(train))
+            row[kind] = exp.evaluation.metrics.mean
+        if test is not None:
+            row["test file"] = evaluate(train_localizer(train, cfg), test).metrics.mean
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+def print_study(rows: list[dict[str, Any]]) -> None:
+    cols = ["random", "location", "block", "test file"]
+    print(f"{'set':8s} {'model':20s} " + " ".join(f"{c:>14s}" for c in cols))
+    for r in rows:
+        print(f"{r['set']:8s} {r['model']:20s} " + " ".join(f"{_num(r.get(c)):>14s}" for c in cols))
+
+
 def _num(value: float | None, fmt: str = ".3f") -> str:
     return "–" if value is None else format(value, fmt)
 
@@ -289,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--big", action="store_true")
     ap.add_argument("--keep", help="work directory to keep")
+    ap.add_argument("--study", action="store_true",
+                    help="also: every model on random/location/block holdouts of the training file "
+                         "and on the test file (after the main table; reuses its imports)")
     args = ap.parse_args(argv)
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="locbench-"))
     rows: list[dict[str, Any]] = []
@@ -302,6 +333,11 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(big(work))
     print()
     print_table(rows)
+    if args.study:
+        public = [name for name in args.sets.split(",") if name and name != "sim"]
+        study = [r for name in public for r in split_study(name, work)]
+        print()
+        print_study(study)
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
     return 0

@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 
 from pipeline.options import PAPER_MAE_M
-from pipeline.outputs import guard_outputs
+from pipeline.outputs import guard_outputs, output_path
 from tui.commands.train import metrics_lines
 from tui.jsonout import print_json
 
@@ -58,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
     if record_key is not None and not record_key.strip():
         raise InputError("--record-as needs a name")
     if args.plots is not None:
-        guard_outputs(directories=[args.plots], inputs=[args.csv, rows_path(args.csv)])
+        plots = output_path(args.plots, "--plots")
+        guard_outputs([plots / "error_cdf.png", plots / "predictions.png"], directories=[plots],
+                      inputs=[args.csv, rows_path(args.csv)])
     localizer = load(args.model)
     if record_key is not None and record_key in localizer.meta.get("metrics", {}):
         raise InputError(
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     table = read_dataset(args.csv)
     ev = evaluate(localizer, table, truth_from_extras(table))
     result = {"model_dir": str(args.model), "model": localizer.kind, "csv": str(args.csv), **ev.to_dict()}
-    if args.plots:
+    if args.plots is not None:
         out = Path(args.plots)
         errors = {f"{localizer.kind} vs CSV positions": ev.errors}
         if ev.errors_truth is not None:

@@ -55,9 +55,9 @@ def run(args: argparse.Namespace) -> int:
             f"{report.message_count} messages over {report.duration_s:.1f} s")
     if report.action == "intact":
         print(f"{report.path}: healthy ({what}; nothing to repair")
-        return 0
-    lost = f", {report.lost_messages} known lost" if report.lost_messages else ""
-    print(f"{report.path}: repaired ({what} saved{lost}")
+    else:
+        lost = f", {report.lost_messages} known lost" if report.lost_messages else ""
+        print(f"{report.path}: repaired ({what} saved{lost}")
     for damage in report.damage:
         print(f"  damage: {damage}")
     for topic, n in report.topics.items():

@@ -514,7 +514,7 @@ def select(
     xy_scored = np.tile(xy, (len(schemes), 1))
     variants = DNN_VARIANTS if variants is None else variants
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
-    with_gp = len(rows) <= GP_MAX_ROWS
+    with_gp = len(table) <= GP_MAX_ROWS
     units = len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds)
     work = _Work(units + (len(GP_ELLS) * len(GP_LAMS) if with_gp else 0), progress)
     shifted = turnover(rssi, config.seed)

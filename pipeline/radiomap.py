@@ -21,7 +21,9 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from scipy.spatial import cKDTree
 
-MAX_GRID_POINTS = 20000  # per map: the grid step grows until the grid fits
+MAX_GRID_VALUES = 2_000_000  # grid points × APs per map (two float32 arrays of it are stored)
+MAX_GRID_POINTS = 20000  # per map, whatever the APs: the grid step grows until the grid fits
+MAX_FIT_POINTS = 1500  # distinct positions a map is fitted on (a Cholesky factor of this size)
 MIN_STEP_M, MAX_STEP_M = 0.25, 2.0
 BLOCK_FLOATS = 20_000_000  # residuals held at once in `loglik` (80 MB of float32)
 
@@ -57,6 +59,21 @@ def candidate_grid(
         step *= 1.5
 
 
+def _fit_points(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct positions (to 1 mm) and each row's index into them; beyond MAX_FIT_POINTS, rows are
+    pooled into square cells (growing until few enough), each cell at its rows' mean position."""
+    pts, inverse = np.unique(np.round(xy, 3), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    cell = 0.1
+    while len(pts) > MAX_FIT_POINTS:
+        _, inverse = np.unique(np.floor(xy / cell).astype(np.int64), axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        counts = np.bincount(inverse).astype(float)
+        pts = np.column_stack([np.bincount(inverse, xy[:, k]) / counts for k in (0, 1)])
+        cell *= 1.5
+    return pts, inverse
+
+
 @dataclass
 class GPRadioMap:
     """Per-AP Gaussian fields on a grid; `predict` maps scans (features) to positions."""
@@ -82,7 +99,7 @@ class GPRadioMap:
         """Fit on (n, m) features at (n, 2) positions; repeated positions are averaged first."""
         f = np.asarray(features, float)
         prior = f.mean(axis=0)
-        pts, inverse = np.unique(np.round(np.asarray(xy, float), 3), axis=0, return_inverse=True)
+        pts, inverse = _fit_points(np.asarray(xy, float))
         inverse = inverse.reshape(-1)
         counts = np.bincount(inverse).astype(float)
         means = np.zeros((len(pts), f.shape[1]))
@@ -90,7 +107,9 @@ class GPRadioMap:
         means /= counts[:, None]
         k = _rbf(pts, pts, ell) + np.diag(lam / counts)
         factor = cho_factor(k, lower=True)
-        grid = candidate_grid(pts) if grid is None else grid
+        if grid is None:
+            cap = min(MAX_GRID_POINTS, max(100, MAX_GRID_VALUES // f.shape[1]))
+            grid = candidate_grid(pts, max_points=cap)
         ks = _rbf(grid, pts, ell)
         mean = prior + ks @ cho_solve(factor, means)
         shrink = 1.0 - np.einsum("ij,ji->i", ks, cho_solve(factor, ks.T))

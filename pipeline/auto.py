@@ -169,6 +169,37 @@ class Selection:
         }
 
 
+@dataclass
+class CVData:
+    """What every candidate is scored on: the cross-validated rows and their folds.
+
+    `folds` are (train rows, validation rows, offset): a fold scheme's out-of-fold predictions are
+    stored at rows + offset, so the schemes (blocks, passes) stack into one array of `slots` × n
+    rows, scored against `xy_scored`.
+    """
+
+    rssi: np.ndarray  # (n, m) RSSI in `base`'s AP order
+    shifted: np.ndarray  # the same with AP turnover (`turnover`)
+    xy: np.ndarray  # (n, 2)
+    base: FeatureSpec
+    folds: list[tuple[np.ndarray, np.ndarray, int]]
+    places: Places
+    keys: np.ndarray  # (n,) place key of each row (`Places.keys`)
+
+    @property
+    def slots(self) -> int:
+        return 1 + max(off for _, _, off in self.folds) // len(self.xy)
+
+    @property
+    def xy_scored(self) -> np.ndarray:
+        return np.tile(self.xy, (self.slots, 1))
+
+    @property
+    def building(self) -> np.ndarray | None:
+        """Buildings to route by (None: one building)."""
+        return self.places.building if self.places.n_buildings > 1 else None
+
+
 class _Work:
     """Progress over a known number of work units; raises nothing, reports (text, fraction)."""
 
@@ -243,20 +274,10 @@ def _routes(
             yield tb, vb
 
 
-def _knn_candidates(
-    rssi: np.ndarray,
-    shifted: np.ndarray,
-    xy: np.ndarray,
-    base: FeatureSpec,
-    folds: list,
-    places: Places,
-    work: _Work,
-) -> tuple[list[Candidate], dict[str, Any] | None]:
+def _knn_candidates(cv: CVData, work: _Work) -> tuple[list[Candidate], dict[str, Any] | None]:
     """Every representation × distance × k × weighting, and the best floor/building vote."""
-    n = len(xy)
-    slots = 1 + max(off for _, _, off in folds) // n  # fold schemes (see `select`)
-    xy_all = np.tile(xy, (slots, 1))
-    building = places.building if places.n_buildings > 1 else None
+    rssi, shifted, xy, base, folds, places = cv.rssi, cv.shifted, cv.xy, cv.base, cv.folds, cv.places
+    n, slots, xy_all, building = len(xy), cv.slots, cv.xy_scored, cv.building
     multi = places.n_floors > 1 or places.n_buildings > 1
     k_grid = list(range(1, min(K_MAX, max(1, min(len(tr) for tr, _, _ in folds))) + 1))
     best: list[Candidate] = []
@@ -346,26 +367,13 @@ def _place_hits(
     return total / max(parts, 1)
 
 
-def _dnn_candidate(
-    name: str,
-    changes: dict[str, Any],
-    rssi: np.ndarray,
-    shifted: np.ndarray,
-    xy: np.ndarray,
-    base: FeatureSpec,
-    folds: list,
-    places: Places,
-    keys: np.ndarray,
-    config: TrainConfig,
-    cv_kind: str,
-    work: _Work,
-    cancel: threading.Event | None,
-) -> Candidate:
-    building = places.building if places.n_buildings > 1 else None
+def _dnn_candidate(name: str, changes: dict[str, Any], cv: CVData, config: TrainConfig, cv_kind: str,
+                   work: _Work, cancel: threading.Event | None) -> Candidate:
+    rssi, shifted, xy, base, folds, keys = cv.rssi, cv.shifted, cv.xy, cv.base, cv.folds, cv.keys
+    building = cv.building
     cfg = dataclasses.replace(config, model="dnn", **changes)
     t0 = time.perf_counter()
-    slots = 1 + max(off for _, _, off in folds) // len(xy)
-    oof, oof_turnover = np.zeros((slots * len(xy), 2)), np.zeros((slots * len(xy), 2))
+    oof, oof_turnover = np.zeros((cv.slots * len(xy), 2)), np.zeros((cv.slots * len(xy), 2))
     best_epochs: list[int] = []
     for i, (tr, va, off) in enumerate(folds):
         for tb, vb in _routes(tr, va, building):
@@ -435,25 +443,17 @@ def place_keys(places: Places) -> np.ndarray:
     )
 
 
-def _gp_candidate(
-    rssi: np.ndarray,
-    shifted: np.ndarray,
-    xy: np.ndarray,
-    base: FeatureSpec,
-    folds: list,
-    places: Places,
-    work: _Work,
-) -> Candidate:
+def _gp_candidate(cv: CVData, work: _Work) -> Candidate:
     """The Gaussian-process radio map, its length scale, noise and temperature tuned on the folds."""
+    rssi, shifted, xy, base, folds, places = cv.rssi, cv.shifted, cv.xy, cv.base, cv.folds, cv.places
     t0 = time.perf_counter()
     spec = with_norm(base, GP_NORM, rssi)
     feats, feats_shifted = transform(spec, rssi), transform(spec, shifted)
     keys = place_keys(places) if places.n_floors > 1 or places.n_buildings > 1 else np.full(len(xy), "|")
-    xy_all = np.tile(xy, (1 + max(off for _, _, off in folds) // len(xy), 1))
+    xy_all = cv.xy_scored
     best: Candidate | None = None
     for ell, lam in itertools.product(GP_ELLS, GP_LAMS):
-        slots = 1 + max(off for _, _, off in folds) // len(xy)
-        oof = np.zeros((2, len(GP_TEMPERATURES), slots * len(xy), 2))
+        oof = np.zeros((2, len(GP_TEMPERATURES), cv.slots * len(xy), 2))
         for tr, va, off in folds:
             for key in np.unique(keys[va]):
                 vb, tb = va[keys[va] == key], tr[keys[tr] == key]
@@ -511,30 +511,26 @@ def select(
         if len(np.unique(passes)) >= 2:
             folds += [(tr, va, len(rows)) for tr, va in grouped_folds(passes, config.folds, config.seed)]
             schemes.append("pass")
-    xy_scored = np.tile(xy, (len(schemes), 1))
     variants = DNN_VARIANTS if variants is None else variants
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
     with_gp = len(table) <= GP_MAX_ROWS
     units = len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds)
     work = _Work(units + (len(GP_ELLS) * len(GP_LAMS) if with_gp else 0), progress)
-    shifted = turnover(rssi, config.seed)
-    candidates, place = _knn_candidates(rssi, shifted, xy, base, folds, places_cv, work)
+    cv = CVData(rssi, turnover(rssi, config.seed), xy, base, folds, places_cv, keys)
+    xy_scored = cv.xy_scored
+    candidates, place = _knn_candidates(cv, work)
     knn_best = min(candidates, key=lambda c: c.score(xy_scored))
     dnns = []
     for name, changes in variants.items():
         if cancel is not None and cancel.is_set():
             break
-        dnns.append(
-            _dnn_candidate(
-                name, changes, rssi, shifted, xy, base, folds, places_cv, keys, config, kind, work, cancel
-            )
-        )
+        dnns.append(_dnn_candidate(name, changes, cv, config, kind, work, cancel))
     candidates += dnns
     blend_parts = [knn_best]
     if dnns:
         blend_parts.append(min(dnns, key=lambda c: c.score(xy_scored)))
     if with_gp and not (cancel is not None and cancel.is_set()):
-        gp = _gp_candidate(rssi, shifted, xy, base, folds, places_cv, work)
+        gp = _gp_candidate(cv, work)
         candidates.append(gp)
         blend_parts.append(gp)
     if len(blend_parts) > 1:

@@ -56,6 +56,7 @@ DATA = ROOT.parent / "shared" / "data" / "fingerprints"
 ISSUE_WKNN = {"DSI1": 4.47, "DSI2": 4.41, "LIB1": 2.46, "TUT5": 6.24}
 FLOOR_TARGET = {"LIB1": 0.99, "TUT5": 0.90}
 K_MAX = 30
+SIM_SPLITS = 5
 
 
 def tuned_wknn(table: FingerprintTable, seed: int = 0) -> tuple[TrainConfig, float]:
@@ -149,28 +150,37 @@ def simulator_sets(work: Path) -> list[dict[str, Any]]:
     _quiet(["export", str(d / "bag2"), "-o", str(d / "visit2" / "visit2.csv")])
     table = read_dataset(d / "survey" / "survey.csv")
     visit = read_dataset(d / "visit2" / "visit2.csv")
-    cfg, cv = tuned_wknn(table)
     out = []
-    t0 = time.perf_counter()
-    auto = holdout_experiment(table, TrainConfig(), "block", truth=truth_from_extras(table))
-    wknn = holdout_experiment(table, cfg, "block", split=auto.split)
+    runs, baseline, configs = [], [], []
+    for split_seed in range(SIM_SPLITS):  # one 20 % holdout is ~64 rows: average several
+        t0 = time.perf_counter()
+        auto = holdout_experiment(
+            table, TrainConfig(), "block", split_seed=split_seed, truth=truth_from_extras(table)
+        )
+        cfg_s, _ = tuned_wknn(table.subset(auto.split.train))  # the baseline tuned without the test rows
+        wknn = holdout_experiment(table, cfg_s, "block", split=auto.split)
+        runs.append(
+            {
+                "mean": auto.evaluation.metrics.mean,
+                "places": None,
+                "chosen": auto.localizer.meta["selection"]["chosen"],
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        baseline.append(wknn.evaluation.metrics.mean)
+        configs.append(f"{cfg_s.model} {cfg_s.norm}/{cfg_s.metric} k={cfg_s.k}")
     out.append(
         {
-            "set": "sim office, blocked 20 %",
+            "set": f"sim office, blocked 20 % × {SIM_SPLITS} splits",
             "issue_wknn": None,
-            "wknn": wknn.evaluation.metrics.mean,
-            "wknn_config": f"{cfg.model} {cfg.norm}/{cfg.metric} k={cfg.k} (CV {cv:.2f})",
+            "wknn": float(np.mean(baseline)),
+            "wknn_config": "; ".join(configs),
             "wknn_floor": None,
-            "runs": [
-                {
-                    "mean": auto.evaluation.metrics.mean,
-                    "places": None,
-                    "chosen": auto.localizer.meta["selection"]["chosen"],
-                    "seconds": time.perf_counter() - t0,
-                }
-            ],
+            "runs": runs,
+            "runs_are_splits": True,
         }
     )
+    cfg, _ = tuned_wknn(table)
     t0 = time.perf_counter()
     model = train_localizer(table, TrainConfig())
     ev = evaluate(model, visit)
@@ -253,8 +263,12 @@ def split_study(name: str, work: Path) -> list[dict[str, Any]]:
     train = read_dataset(d / "train.csv")
     test = read_dataset(d / "test.csv") if (d / "test.csv").exists() else None
     tuned, _ = tuned_wknn(train)
-    models = {"auto": TrainConfig(), "dnn (paper)": TrainConfig(model="dnn"),
-              "knn k=3 (untuned)": TrainConfig(model="knn"), "tuned WKNN": tuned}
+    models = {
+        "auto": TrainConfig(),
+        "dnn (paper)": TrainConfig(model="dnn"),
+        "knn k=3 (untuned)": TrainConfig(model="knn"),
+        "tuned WKNN": tuned,
+    }
     rows = []
     for label, cfg in models.items():
         row: dict[str, Any] = {"set": name, "model": label}
@@ -305,8 +319,9 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             f"{seconds:6.0f}  {r['runs'][0]['chosen']} / {r['wknn_config']}"
         )
         if len(means) > 1:
+            what = "splits" if r.get("runs_are_splits") else "seeds"
             print(
-                f"{'':38s} seeds: {', '.join(f'{m:.3f}' for m in means)}; spread (max−min)/mean "
+                f"{'':38s} {what}: {', '.join(f'{m:.3f}' for m in means)}; spread (max−min)/mean "
                 f"{(means.max() - means.min()) / means.mean():.1%}"
             )
 
@@ -317,9 +332,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--big", action="store_true")
     ap.add_argument("--keep", help="work directory to keep")
-    ap.add_argument("--study", action="store_true",
-                    help="also: every model on random/location/block holdouts of the training file "
-                         "and on the test file (after the main table; reuses its imports)")
+    ap.add_argument(
+        "--study",
+        action="store_true",
+        help="also: every model on random/location/block holdouts of the training file "
+        "and on the test file (after the main table; reuses its imports)",
+    )
     args = ap.parse_args(argv)
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="locbench-"))
     rows: list[dict[str, Any]] = []

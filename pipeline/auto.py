@@ -17,8 +17,10 @@ of its best epochs in the folds). Floor and building are chosen apart: the WKNN 
 highest out-of-fold hit rate. Several buildings: every fold and the refit train one regressor per
 building (routed by the true building in the folds, by the predicted one after).
 
-For large surveys the folds run on a subsample of whole groups (`MAX_CV_ROWS`), so that train +
-evaluate of 20,000 rows stays within minutes on a 2-core robot; the refit uses every row.
+For large surveys the folds run on a subsample of whole groups (`MAX_CV_ROWS`) and, past
+`LARGE_CV_ROWS`, with 3 folds, blocks only and one DNN variant, so that train + evaluate of 20,000
+rows stays within minutes on a 2-core robot; the refit uses every row. Every choice here depends
+on the data and the seed only (never on the clock), so a run is reproducible.
 """
 
 from __future__ import annotations
@@ -76,7 +78,12 @@ GP_LAMS = (0.1, 0.3, 1.0)  # noise-to-signal ratios
 GP_TEMPERATURES = (1.0, 3.0, 10.0)
 GP_NORM = "scale"
 GP_MAX_ROWS = 8000  # larger surveys: no GP candidate (its grid and model file grow with the area)
-MAX_CV_ROWS = 4000
+MAX_CV_ROWS = 3000
+# Large tables (more cross-validated rows than this) keep the selection within minutes on the
+# robot's 2 cores: 3 folds, blocks only, and of the DNNs only the ensemble with AP dropout.
+LARGE_CV_ROWS = 2000
+LARGE_FOLDS = 3
+LARGE_DNN_VARIANTS = ("dnn ensemble, AP dropout 0.2",)
 # A continuous robot survey is cross-validated twice: by blocks (places it never saw) and by
 # passes (stretches of PASS_S seconds held out, the robot's other passes over the same places kept:
 # the second visit of a surveyed room); the score is the mean of both.
@@ -504,14 +511,17 @@ def select(
     )
     places_cv = places.subset(rows)
     _, labels = np.unique(labels, return_inverse=True)
-    folds = [(tr, va, 0) for tr, va in grouped_folds(labels.reshape(-1), config.folds, config.seed)]
+    large = len(rows) > LARGE_CV_ROWS
+    n_folds = min(config.folds, LARGE_FOLDS) if large else config.folds
+    folds = [(tr, va, 0) for tr, va in grouped_folds(labels.reshape(-1), n_folds, config.seed)]
     schemes = [kind]
-    if is_continuous_survey(table.timestamp[rows], xy):  # a robot survey: its passes too (module doc)
+    if not large and is_continuous_survey(table.timestamp[rows], xy):  # its passes too (module doc)
         passes = pass_labels(table.timestamp[rows])
         if len(np.unique(passes)) >= 2:
-            folds += [(tr, va, len(rows)) for tr, va in grouped_folds(passes, config.folds, config.seed)]
+            folds += [(tr, va, len(rows)) for tr, va in grouped_folds(passes, n_folds, config.seed)]
             schemes.append("pass")
-    variants = DNN_VARIANTS if variants is None else variants
+    if variants is None:
+        variants = {k: v for k, v in DNN_VARIANTS.items() if not large or k in LARGE_DNN_VARIANTS}
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
     with_gp = len(table) <= GP_MAX_ROWS
     units = len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds)
@@ -536,7 +546,6 @@ def select(
     if len(blend_parts) > 1:
         candidates += _blends(blend_parts)
     best = min(candidates, key=lambda c: c.score(xy_scored))
-    n_folds = len(folds) // len(schemes)
     return Selection(candidates, best, xy_scored, n_folds, " + ".join(schemes), len(rows), place), base
 
 

@@ -341,10 +341,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="locbench-"))
     rows: list[dict[str, Any]] = []
-    for name in args.sets.split(","):
+    for name in filter(None, args.sets.split(",")):
         if name == "sim":
             rows += simulator_sets(work)
-        elif name:
+        else:
             rows.append(public_set(name, work, args.seeds))
         print(json.dumps(rows[-1], default=str), flush=True)
     if args.big:

@@ -72,6 +72,7 @@ DNN_VARIANTS: dict[str, dict[str, Any]] = {
 # Large surveys: the auto DNNs use bigger mini-batches (the paper's 32 is for `--model dnn`), so a
 # 20,000-row survey trains in minutes on the robot's CPU.
 LARGE_BATCH_ROWS, LARGE_BATCH = 4000, 128
+LARGE_EPOCHS = 30  # the refit of a big table: each epoch holds many more steps than the folds' did
 BLEND_STEP = 0.1  # blend weights: every point of the simplex on this grid
 GP_ELLS = (0.75, 1.5, 3.0, 6.0)  # radio-map kernel length scales (m)
 GP_LAMS = (0.1, 0.3, 1.0)  # noise-to-signal ratios
@@ -608,6 +609,8 @@ def _refit(
         )
     epochs = int(np.median(best.best_epochs)) if best.best_epochs else config.epochs
     members = DNN_ENSEMBLE if best.params["ensemble"] > 1 else 1
+    if len(table) > LARGE_BATCH_ROWS:  # a big table: ENSEMBLE_CV members, at most LARGE_EPOCHS epochs
+        members, epochs = min(members, ENSEMBLE_CV), min(epochs, LARGE_EPOCHS)
     cfg = dataclasses.replace(
         config,
         model="dnn",

@@ -7,7 +7,9 @@
    building hit rates and the competition error on multi-floor data.
 4. With `seeds` > 1, repeat 2–3 with seeds seed … seed + seeds − 1 and report mean ± std.
 5. Refit the chosen configuration on every row (the model the user takes away; the held-out
-   score is that of the same configuration trained without the held-out rows).
+   score is that of the same configuration trained without the held-out rows). Tables over
+   `REFIT_MAX_ROWS` keep the model trained without the held-out rows unless asked (`refit=True`):
+   a fifth more rows changes little there and would double the training time.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from pipeline.fingerprints import FingerprintTable
 from pipeline.modeldir import Localizer
 from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OneGroupError
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
+
+REFIT_MAX_ROWS = 8000
 
 
 @dataclass
@@ -45,12 +49,18 @@ def run_training(
     block_m: float = DEFAULT_BLOCK_M,
     truth: np.ndarray | None = None,
     seeds: int = 1,
-    refit: bool = True,
+    refit: bool | None = None,
     progress: Progress | None = None,
     on_epoch_end: EpochCallback | None = None,
     cancel: threading.Event | None = None,
 ) -> TrainRun:
-    """Split → train → score (× seeds) → refit on all rows; see the module docstring."""
+    """Split → train → score (× seeds) → refit on all rows; see the module docstring.
+
+    Args:
+        refit: True / False; None = refit when the table has at most REFIT_MAX_ROWS rows.
+    """
+    if refit is None:
+        refit = len(table) <= REFIT_MAX_ROWS
     experiments: list[Experiment] = []
     skipped = ""
     for i in range(seeds):
@@ -113,6 +123,9 @@ def run_training(
         }
         loc = final
         report["refit"] = {"rows": len(table)}
+    elif len(first.split.test):
+        report["refit"] = {"rows": None, "training_rows": len(first.split.train),
+                           "why": "no refit" if not refit else "cancelled"}
     if "seeds" in report:
         loc.meta["seeds"] = report["seeds"]
     return TrainRun(loc, report, experiments)

@@ -91,11 +91,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=1,
         help="train and score with this many seeds, report mean ± std (default: 1)",
     )
-    p.add_argument(
-        "--no-refit",
-        action="store_true",
-        help="save the model trained without the held-out rows instead of refitting on all rows",
-    )
+    refit = p.add_mutually_exclusive_group()
+    refit.add_argument("--refit", dest="refit", action="store_const", const=True, default=None,
+                       help="refit the chosen configuration on all rows (default up to 8,000 rows)")
+    refit.add_argument("--no-refit", dest="refit", action="store_const", const=False,
+                       help="save the model trained without the held-out rows")
     p.add_argument("--folds", type=int, default=d.folds, help=f"auto: cross-validation folds ({d.folds})")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"maximum epochs (default: {d.epochs})")
     p.add_argument("--patience", type=int, default=d.patience, help=f"early stopping patience ({d.patience})")
@@ -237,8 +237,12 @@ def print_report(report: dict[str, Any], out: Any = None) -> None:
             f"(spread {m['relative_spread'] * 100:.1f} %)",
             file=out,
         )
-    if "refit" in report:
-        print(f"  saved model: the same configuration refit on all {report['refit']['rows']} rows", file=out)
+    refit = report.get("refit")
+    if refit and refit.get("rows"):
+        print(f"  saved model: the same configuration refit on all {refit['rows']} rows", file=out)
+    elif refit:
+        print(f"  saved model: the one trained on the {refit['training_rows']} training rows (not refit; "
+              "--refit refits on all rows)", file=out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -267,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
             block_m=args.block_size,
             truth=truth,
             seeds=args.seeds,
-            refit=not args.no_refit,
+            refit=args.refit,
             progress=progress,
         )
     loc = result.localizer

@@ -84,7 +84,10 @@ MAX_CV_ROWS = 3000
 # robot's 2 cores: 3 folds, blocks only, and of the DNNs only the ensemble with AP dropout.
 LARGE_CV_ROWS = 2000
 LARGE_FOLDS = 3
-LARGE_DNN_VARIANTS = ("dnn ensemble, AP dropout 0.2",)
+LARGE_DNN_VARIANTS = {  # a lighter ensemble with AP dropout: 2 members, bigger batches, shorter runs
+    "dnn ensemble, AP dropout 0.2": {"ap_dropout": 0.2, "patience": 10, "ensemble": 2, "batch_size": 64,
+                                     "epochs": 60},
+}
 # A continuous robot survey is cross-validated twice: by blocks (places it never saw) and by
 # passes (stretches of PASS_S seconds held out, the robot's other passes over the same places kept:
 # the second visit of a surveyed room); the score is the mean of both.
@@ -522,7 +525,7 @@ def select(
             folds += [(tr, va, len(rows)) for tr, va in grouped_folds(passes, n_folds, config.seed)]
             schemes.append("pass")
     if variants is None:
-        variants = {k: v for k, v in DNN_VARIANTS.items() if not large or k in LARGE_DNN_VARIANTS}
+        variants = LARGE_DNN_VARIANTS if large else DNN_VARIANTS
     dnn_cfgs = [dataclasses.replace(config, model="dnn", **v) for v in variants.values()]
     with_gp = len(table) <= GP_MAX_ROWS
     units = len(KNN_NORMS) * len(METRICS) + sum(_dnn_units(c) for c in dnn_cfgs) * len(folds)

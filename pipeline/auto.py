@@ -234,10 +234,14 @@ def _cv_groups(
             continue
         if len(np.unique(labels)) >= 2:
             return labels, kind
-    raise InputError(
+    raise OnePlaceError(
         f"cannot cross-validate: all {len(xy)} rows are at one place "
         "(train --model knn or dnn needs no cross-validation)"
     )
+
+
+class OnePlaceError(InputError):
+    """Every row is at one place: there is nothing to cross-validate a choice on."""
 
 
 def is_continuous_survey(timestamp: np.ndarray, xy: np.ndarray) -> bool:
@@ -518,6 +522,7 @@ def select(
     large = len(rows) > LARGE_CV_ROWS
     n_folds = min(config.folds, LARGE_FOLDS) if large else config.folds
     folds = [(tr, va, 0) for tr, va in grouped_folds(labels.reshape(-1), n_folds, config.seed)]
+    n_folds = len(folds)  # fewer groups than folds asked for: one fold per group (what is reported)
     schemes = [kind]
     if not large and is_continuous_survey(table.timestamp[rows], xy):  # its passes too (module doc)
         passes = pass_labels(table.timestamp[rows])
@@ -643,7 +648,16 @@ def train_auto(
 ) -> Localizer:
     """Select by grouped cross-validation, refit the best on every row (see the module docstring)."""
     t0 = time.perf_counter()
-    selection, _ = select(table, config, progress=progress, cancel=cancel, variants=variants)
+    try:
+        selection, _ = select(table, config, progress=progress, cancel=cancel, variants=variants)
+    except OnePlaceError:  # a survey of one spot: any KNN predicts that spot, no choice to make
+        from pipeline.train import train_localizer
+
+        loc = train_localizer(table, dataclasses.replace(config, model="knn"), progress=progress)
+        loc.kind = "auto"
+        loc.meta["selection_skipped"] = (f"all {len(table)} rows are at one place: a KNN of them "
+                                         "(nothing to cross-validate)")
+        return loc
     loc = fit_selected(selection, table, config, on_epoch_end=on_epoch_end, cancel=cancel, progress=progress)
     loc.meta["train_seconds"] = round(time.perf_counter() - t0, 3)
     return loc

@@ -85,6 +85,8 @@ def read_public_csv(
     wanted = own_aps if ap_columns is None else list(ap_columns)
     if not wanted:
         raise InputError(f"{path}: no AP columns besides the metadata columns")
+    if frame.empty:
+        raise InputError(f"{path}: no data rows, only a header: nothing to import")
     try:
         pos = frame[[upper[X_COLUMN], upper[Y_COLUMN]]].apply(pd.to_numeric, errors="raise").to_numpy(float)
         present = [c for c in wanted if c in frame.columns]

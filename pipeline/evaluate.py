@@ -24,6 +24,7 @@ from pipeline.floors import Places, places_of
 from pipeline.metrics import Metrics, PlaceMetrics, compute_metrics, euclidean_errors, place_metrics
 from pipeline.modeldir import Localizer, Prediction
 from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, Split, make_split
+from pipeline.text import sanitize_for_terminal
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 
 # Column names accepted for the true position in the sidecar (first pair found wins).
@@ -66,15 +67,16 @@ class Evaluation:
         return out
 
 
-def read_truth(csv_path: str | Path, n_rows: int) -> np.ndarray | None:
+def read_truth(csv_path: str | Path, timestamps: np.ndarray) -> np.ndarray | None:
     """True positions (n_rows, 2) from the CSV's sidecar, or None when there is none / no truth in it.
 
     Rows whose truth is missing are NaN (they are left out of the truth metrics).
 
     Raises:
-        InputError: a sidecar whose row count differs from the CSV's.
+        InputError: a sidecar whose row count or Timestamps differ from the CSV's, or a true
+            position that is not a number.
     """
-    return _truth(read_rows_sidecar(csv_path, n_rows))
+    return _truth(read_rows_sidecar(csv_path, timestamps))
 
 
 def truth_from_extras(table: FingerprintTable) -> np.ndarray | None:
@@ -85,8 +87,17 @@ def truth_from_extras(table: FingerprintTable) -> np.ndarray | None:
 def _truth(frame: pd.DataFrame) -> np.ndarray | None:
     for cx, cy in TRUTH_COLUMNS:
         if cx in frame.columns and cy in frame.columns:
-            truth = frame[[cx, cy]].apply(pd.to_numeric, errors="coerce").to_numpy(float)
-            return None if np.isnan(truth).all() else truth
+            raw = frame[[cx, cy]]
+            truth = raw.apply(pd.to_numeric, errors="coerce")
+            # an empty cell is a row without truth; text is a damaged file, not "no truth"
+            bad = (truth.isna() & raw.notna()).to_numpy() | np.isinf(truth.to_numpy(float))
+            if bad.any():
+                i, j = (int(v[0]) for v in np.nonzero(bad))
+                value = sanitize_for_terminal(str(raw.iloc[i, j]), max_len=40)
+                raise InputError(f"rows sidecar line {i + 2}: {raw.columns[j]} '{value}' is not a "
+                                 "finite number (leave the cell empty when the truth is unknown)")
+            values = truth.to_numpy(float)
+            return None if np.isnan(values).all() else values
     return None
 
 

@@ -7,7 +7,9 @@ AP was not heard. The fill value a model uses for missing APs (the paper: −100
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +26,9 @@ def rows_path(csv_path: str | Path) -> Path:
     """The rows sidecar of a fingerprint CSV (per-row extras: floor, building, residuals, ...):
     `DIR/NAME.rows.csv` beside `DIR/NAME.csv`."""
     csv_path = Path(csv_path)
+    if not csv_path.name:  # "", ".", "/": a directory, never a CSV
+        shown = "an empty path" if str(csv_path) == "." else str(csv_path)
+        raise InputError(f"expected a CSV file, got {shown}")
     return csv_path.with_name(f"{csv_path.stem}.rows.csv")
 
 
@@ -121,7 +126,28 @@ def read_frame(path: str | Path, nrows: int | None = None) -> tuple[pd.DataFrame
     if not isinstance(frame.index, pd.RangeIndex):  # pandas' answer to rows longer than the header:
         # their first values become the index and every other value shifts one column left
         raise InputError(f"{path}: rows have more values than the header has names ({len(names)})")
+    short = first_short_line(path, len(names), nrows)
+    if short is not None:  # pandas pads a short (torn, cut) line with empty cells: "not heard"
+        line, got = short
+        raise InputError(f"{path}: line {line} has {got} values but the header has {len(names)} names "
+                         "(a torn or cut line)")
     return frame, names
+
+
+def first_short_line(path: Path, n_fields: int, nrows: int | None = None) -> tuple[int, int] | None:
+    """(line number, values) of the first non-blank line with fewer than `n_fields` values, or None."""
+    data = path.read_bytes()
+    if b'"' in data:  # quoted cells may hold the delimiter: the csv module counts them right
+        with path.open(newline="", encoding="utf-8", errors="replace") as f:
+            counts = (len(row) if any(row) else None for row in csv.reader(f))
+            lines = list(itertools.islice(counts, None if nrows is None else nrows + 1))
+    else:
+        lines = [line.count(b",") + 1 if line.strip() else None
+                 for line in data.splitlines()[: None if nrows is None else nrows + 1]]
+    for number, got in enumerate(lines, start=1):
+        if got is not None and got < n_fields:
+            return number, got
+    return None
 
 
 def read_csv(path: str | Path) -> FingerprintTable:

@@ -233,7 +233,7 @@ def assign_floors(t_ns: np.ndarray, events: Iterable[FloorEvent]) -> RowFloors |
 
 
 # ------------------------------------------------------------------ the rows sidecar
-def read_row_floors(csv_path: str | Path, n_rows: int) -> RowFloors | None:
+def read_row_floors(csv_path: str | Path, timestamps: np.ndarray) -> RowFloors | None:
     """The floor/building columns of a CSV's rows sidecar; None without a sidecar or a floor column.
 
     Raises:
@@ -242,7 +242,7 @@ def read_row_floors(csv_path: str | Path, n_rows: int) -> RowFloors | None:
     """
     from pipeline.dataset import read_rows_sidecar
 
-    frame = read_rows_sidecar(csv_path, n_rows)
+    frame = read_rows_sidecar(csv_path, timestamps)
     if FLOOR_COLUMN not in frame.columns:
         return None
     path = rows_path(csv_path)

@@ -18,6 +18,9 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
+import secrets
+import shutil
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +45,7 @@ from pipeline.features import ApMatch, FeatureSpec, match_columns, scan_row
 from pipeline.fingerprints import FingerprintTable
 from pipeline.knn import KNNRegressor
 from pipeline.model import PaperDNN
+from pipeline.options import MODELS
 
 FORMAT = "wifi-survey-model"
 FORMAT_VERSION = 2
@@ -148,27 +152,76 @@ def json_safe(value: Any) -> Any:
     return value
 
 
+MODEL_FILES = (MODEL_JSON, MODEL_PT, KNN_NPZ, CANDIDATES_CSV)
+
+
+def check_replaceable(directory: str | Path) -> None:
+    """InputError unless `directory` is absent or a model directory holding only model files.
+
+    `train --force` replaces the whole directory: anything else in it (notes, the training CSV,
+    another tool's files) would go with it, so such a directory is refused, not emptied.
+    """
+    directory = Path(directory)
+    if not directory.exists():
+        return
+    if not directory.is_dir():
+        raise InputError(f"model output is a file, not a directory: {directory}")
+    present = sorted(p.name for p in directory.iterdir())
+    if present and MODEL_JSON not in present:
+        raise InputError(f"{directory} is not a model directory (no {MODEL_JSON}); --force replaces "
+                         "only a model directory: choose another -o")
+    other = [name for name in present if name not in MODEL_FILES]
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise InputError(f"{directory} holds files that are not the model's ({shown}); --force would "
+                         "delete them: move them or choose another -o")
+
+
 def save(localizer: Localizer, directory: str | Path, candidates: str | None = None) -> Path:
-    """Write the model directory (created if needed; the previous model files are replaced).
+    """Write the model directory, replacing a previous model there as a whole.
+
+    The files are written into a private sibling directory which then takes the place of
+    `directory`: an interrupted or failed save leaves the previous model (or nothing), never a
+    mix of two models.
 
     Args:
         candidates: CSV text of the model-selection table (written as candidates.csv).
+
+    Raises:
+        InputError: `directory` is not replaceable (`check_replaceable`) or cannot be written.
     """
     directory = Path(directory)
-    if directory.exists() and not directory.is_dir():
-        raise InputError(f"model output is a file, not a directory: {directory}")
+    check_replaceable(directory)
     try:
-        directory.mkdir(parents=True, exist_ok=True)
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        # a name of our own, made with mkdir (not mkdtemp: the model keeps the umask's permissions)
+        staging = directory.parent / f".{directory.name}.{os.getpid()}.{secrets.token_hex(4)}.partial"
+        staging.mkdir()
     except OSError as exc:
         raise InputError(f"cannot create the model directory {directory}: {exc.strerror}") from None
+    try:
+        _write_model_files(localizer, staging, candidates)
+        if directory.exists():
+            retired = staging.with_suffix(".old")
+            os.rename(directory, retired)
+            os.rename(staging, directory)
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            os.rename(staging, directory)
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise InputError(f"cannot write the model directory {directory}: {exc.strerror or exc}") from None
+    except BaseException:  # Ctrl-C mid-write: the previous model stays
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return directory
+
+
+def _write_model_files(localizer: Localizer, directory: Path, candidates: str | None) -> None:
     store = Store()
     description = json_safe(localizer.describe(store))
     if candidates is None:
         candidates = localizer.meta.get(CANDIDATES_META)
-    for name, present in ((MODEL_PT, bool(store.tensors)), (KNN_NPZ, bool(store.arrays)),
-                          (CANDIDATES_CSV, candidates is not None)):
-        if not present:
-            (directory / name).unlink(missing_ok=True)
     if store.tensors:
         torch.save(store.tensors, directory / MODEL_PT)
     if store.arrays:
@@ -176,14 +229,14 @@ def save(localizer: Localizer, directory: str | Path, candidates: str | None = N
     if candidates is not None:
         (directory / CANDIDATES_CSV).write_text(candidates, encoding="utf-8")
     (directory / MODEL_JSON).write_text(strict_json.dumps(description)[0] + "\n", encoding="utf-8")
-    return directory
 
 
 def update_metrics(directory: str | Path, key: str, metrics: dict[str, Any]) -> None:
     """Add `metrics[key]` to an existing model.json (e.g. after `evaluate --record`).
 
     Raises:
-        InputError: `key` is there already (results are never overwritten silently).
+        InputError: `key` is there already (results are never overwritten silently), or model.json
+            cannot be written (the model is left as it was).
     """
     path = Path(directory) / MODEL_JSON
     data = json.loads(path.read_text(encoding="utf-8"))
@@ -191,7 +244,15 @@ def update_metrics(directory: str | Path, key: str, metrics: dict[str, Any]) -> 
     if key in recorded:
         raise InputError(f"{path}: metrics {key!r} are recorded already (choose another --record-as name)")
     recorded[key] = json_safe(metrics)
-    path.write_text(strict_json.dumps(data)[0] + "\n", encoding="utf-8")
+    # a private file renamed over model.json: a crash or a full disk never leaves half a description
+    tmp = path.with_name(f".{MODEL_JSON}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(strict_json.dumps(data)[0] + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"{path}: cannot record the metrics ({exc.strerror or exc}); the model is "
+                         "unchanged") from None
 
 
 def load(directory: str | Path) -> Localizer:
@@ -215,6 +276,17 @@ def load(directory: str | Path) -> Localizer:
         raise InputError(f"{meta_path}: not a wifi-survey model description ({exc!r})") from None
     if data.get("format") != FORMAT:
         raise InputError(f"{meta_path}: not a wifi-survey model (format {data.get('format')!r})")
+    if version not in (1, FORMAT_VERSION):
+        raise InputError(f"{meta_path}: model format version {version}; this wifi-survey reads versions "
+                         f"1 and {FORMAT_VERSION} (a newer wifi-survey wrote it? train it again)")
+    if kind not in MODELS:
+        raise InputError(f"{meta_path}: unknown model kind {kind!r} (one of {', '.join(MODELS)})")
+    # what predicts must be finite (a wave-1 file may hold NaN in its reported metrics: still loads)
+    non_finite: list[str] = []
+    strict_json.jsonable({k: data.get(k) for k in ("features", "regressor", "places")}, nulled=non_finite)
+    if non_finite:
+        raise InputError(f"{meta_path}: {non_finite[0]} is not a finite number "
+                         "(the file was edited or damaged)")
     store = _read_store(directory)
     meta = {k: v for k, v in data.items()
             if k not in ("format", "version", "kind", "features", "architecture", "output_normalisation",

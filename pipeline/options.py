@@ -44,6 +44,9 @@ METRICS = ("euclidean", "manhattan", "braycurtis")
 
 # pipeline.train
 MODELS = ("auto", "dnn", "knn", "wknn")
+# Averaging more than a few networks stops helping (docs/models.md: 3–5 members); 50 is a generous
+# bound that still finishes, and refuses a typo (1000000) instead of training for days.
+MAX_ENSEMBLE = 50
 LOSSES = ("mse", "mae")
 MAX_HIDDEN = 8192  # units per layer: a 8192² float32 weight matrix is 268 MB; more would not fit
 
@@ -89,7 +92,8 @@ class TrainConfig:
             (0 <= self.val_fraction < 1, f"validation fraction must be in [0, 1), got {self.val_fraction}"),
             (self.k >= 1, f"k must be >= 1, got {self.k}"),
             (self.metric in METRICS, f"unknown distance {self.metric!r} (choose from {', '.join(METRICS)})"),
-            (self.ensemble >= 1, f"ensemble must be >= 1, got {self.ensemble}"),
+            (1 <= self.ensemble <= MAX_ENSEMBLE,
+             f"ensemble must be in [1, {MAX_ENSEMBLE}], got {self.ensemble}"),
             (0 <= self.ap_dropout < 1, f"AP dropout must be in [0, 1), got {self.ap_dropout}"),
             (self.fixed_epochs >= 0, f"fixed epochs must be >= 0, got {self.fixed_epochs}"),
             (self.folds >= 2, f"folds must be >= 2, got {self.folds}"),

@@ -9,13 +9,13 @@ called after the built-in sections, in registration order (e.g. SLAM's ATE table
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pipeline import strict_json
 from pipeline.metrics import PAPER_MAE_M, PAPER_RMSE_M
 from pipeline.studies import PAPER_GRID_DELTA_DB, PAPER_GROUND_TRUTH_TABLE
 
@@ -98,16 +98,8 @@ class Report:
         out.mkdir(parents=True, exist_ok=True)
         md, js = out / "report.md", out / "report.json"
         md.write_text(self.markdown(), encoding="utf-8")
-        js.write_text(json.dumps(self.to_dict(), indent=2, default=_json_default) + "\n", encoding="utf-8")
+        js.write_text(strict_json.dumps(self.to_dict())[0] + "\n", encoding="utf-8")  # NaN → null
         return md, js
-
-
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
 def models_section(results: Sequence[Mapping[str, Any]]) -> Section:

@@ -87,6 +87,8 @@ def run_training(
         report["holdout_skipped"] = skipped
     if first.evaluation is not None:
         report["holdout"] = first.evaluation.to_dict()
+    if "selection_skipped" in loc.meta:
+        report["selection_skipped"] = loc.meta["selection_skipped"]
     if "selection" in loc.meta:
         sel = loc.meta["selection"]
         report["chosen"] = sel["chosen"]

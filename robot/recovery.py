@@ -94,11 +94,14 @@ class _Identity:
     version: int | None = None
     ros_distro: str | None = None
     custom_data: dict[str, str] | None = None
+    # per-message compression ("zstd", "message"); without it a reader takes zstd frames for CDR
+    compression: tuple[str, str] | None = None
 
     def fill(self, other: _Identity) -> None:
         self.version = self.version if self.version is not None else other.version
         self.ros_distro = self.ros_distro or other.ros_distro
         self.custom_data = self.custom_data if self.custom_data is not None else other.custom_data
+        self.compression = self.compression if self.compression is not None else other.compression
 
 
 @dataclass
@@ -159,8 +162,10 @@ def _read_metadata(bag: Path) -> tuple[dict[str, Any] | None, str | None]:
 
 def _identity_of(info: dict[str, Any]) -> _Identity:
     custom = info.get("custom_data")
+    fmt, mode = str(info.get("compression_format") or ""), str(info.get("compression_mode") or "")
     return _Identity(int(info["version"]), info.get("ros_distro") or None,
-                     dict(custom) if isinstance(custom, dict) else None)
+                     dict(custom) if isinstance(custom, dict) else None,
+                     (fmt, mode) if fmt and mode else None)
 
 
 def _metadata_disagrees(info: dict[str, Any], storages: list[_Storage]) -> str | None:
@@ -224,8 +229,8 @@ def _metadata(identity: _Identity, storage: str, storages: list[_Storage]) -> di
         "starting_time": {"nanoseconds_since_epoch": start},
         "message_count": count,
         "topics_with_message_count": [topic_entry(t) for t in topics.values()],
-        "compression_format": "",
-        "compression_mode": "",
+        "compression_format": identity.compression[0] if identity.compression else "",
+        "compression_mode": identity.compression[1] if identity.compression else "",
     }
     if version >= 5:
         info["files"] = [{"path": s.file.name, "starting_time": {"nanoseconds_since_epoch": s.start},
@@ -261,6 +266,9 @@ class _SqliteRepair:
     ours: bool  # written by rosbags (our recorder): finish its close (rollback journal, metadata row)
 
 
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # RFC 8878 frame magic number, little endian
+
+
 def _immutable(db: Path) -> sqlite3.Connection:
     return sqlite3.connect(f"{db.resolve().as_uri()}?immutable=1", uri=True)
 
@@ -288,6 +296,9 @@ def _sqlite_tables(conn: sqlite3.Connection, db: Path) -> _Storage:
     if "schema" in tables:  # written at open (Galactic and later): the distribution
         row = conn.execute("SELECT ros_distro FROM schema").fetchone()
         identity.fill(_Identity(ros_distro=row[0] if row and row[0] else None))
+    first = conn.execute("SELECT data FROM messages ORDER BY id LIMIT 1").fetchone()
+    if first and bytes(first[0][:4]) == ZSTD_MAGIC:  # CDR starts 00 01/00 00: a zstd frame is compressed
+        identity.fill(_Identity(compression=("zstd", "message")))
     return _Storage(db, [_Topic(r[1], r[2], r[3], r[4], r[5], int(r[6])) for r in rows], start or 0, end or 0,
                     identity=identity)
 

@@ -20,6 +20,7 @@ from typing import NamedTuple, NoReturn, TextIO
 
 from pipeline.errors import InputError
 from pipeline.text import sanitize_for_terminal
+from tui.safe_output import EscapingStream
 
 
 class Verb(NamedTuple):
@@ -164,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     # Skip the global options (--config) to find the verb.
     i = 0
     while i < len(argv) and (argv[i] == "--config" or argv[i].startswith("--config=")):
+        if argv[i] == "--config" and i + 1 == len(argv):
+            print(error_line(None, "--config needs a value: wifi-survey --config FILE [VERB ...]"),
+                  file=sys.stderr)
+            return EXIT_USAGE
         i += 1 if "=" in argv[i] else 2
     rest = argv[i:]
     if not rest or (rest[0].startswith("-") and rest[0] not in ("-h", "--help")
@@ -183,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return EXIT_USAGE
+    real_stdout = sys.stdout
     try:
+        if args.verb != "drive":  # the Textual app needs the real terminal; every report is escaped
+            sys.stdout = EscapingStream(real_stdout)
         return int(args.run(args) or 0)
     except InputError as exc:
         print(error_line(args.verb, exc), file=sys.stderr)
@@ -205,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
             where = ""
         print(error_line(args.verb, f"{exc!r}{where}", "internal error"), file=sys.stderr)
         return EXIT_FAILURE
+    finally:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()
+        sys.stdout = real_stdout
 
 
 if __name__ == "__main__":  # pragma: no cover

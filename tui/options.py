@@ -37,6 +37,15 @@ def _bounded(rule: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
 finite_float = _bounded("a finite number", lambda v: True)
 positive_float = _bounded("a positive number", lambda v: v > 0)
 non_negative_float = _bounded("zero or a positive number", lambda v: v >= 0)
+# A survey is one battery charge: the X3 drives 1–2 h. 8 h of simulated survey is ≈ 11 GB of bag
+# (docs/reliability.md: 1.4 GB/h) and an hour or more of CPU; more is a typo (1e12), not a survey.
+MAX_SURVEY_S = 8 * 3600.0
+survey_duration = _bounded(f"in (0, {MAX_SURVEY_S:.0f}] seconds (8 h)", lambda v: 0 < v <= MAX_SURVEY_S)
+# The demo trains and holds out blocks: at 1 scan/s it needs ≥ 30 s of survey (≥ 10 reference
+# points and more than one block); shorter would fail after the simulation, with the bag half made.
+MIN_DEMO_S = 30.0
+demo_duration = _bounded(f"in [{MIN_DEMO_S:.0f}, {MAX_SURVEY_S:.0f}] seconds",
+                         lambda v: MIN_DEMO_S <= v <= MAX_SURVEY_S)
 
 
 SEED_MAX = 2**32 - 1  # numpy's and torch's seeds are unsigned; 32 bits fit every generator we seed

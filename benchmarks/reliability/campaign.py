@@ -219,7 +219,10 @@ def classify(case: Case) -> Outcome:
     else:
         verdict, detail = "clean", ""
     if case.check is not None and verdict in ("clean", "refused"):
-        problem = case.check(run)
+        try:
+            problem = case.check(run)
+        except Exception as exc:  # a check that cannot read the output found it wrong or missing
+            problem = f"the output could not be checked: {type(exc).__name__}: {exc}"
         if problem:
             verdict, detail = "silent", problem
     return Outcome(case, run, verdict, modified, dirty, detail)
@@ -260,6 +263,7 @@ def summarize(outcomes: list[Outcome]) -> dict[str, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="one area (a module of campaign_cases)")
+    ap.add_argument("--match", help="only the cases whose name contains this text")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", help="workspace directory to keep (default: a temporary one)")
     ap.add_argument("-v", "--verbose", action="store_true", help="a line for every case")
@@ -267,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="campaign-"))
     root.mkdir(parents=True, exist_ok=True)
     ws = Workspace(root)
-    cases = collect(ws, args.only)
+    cases = [c for c in collect(ws, args.only) if not args.match or args.match in c.name]
     # Build the shared valid inputs before the parallel runs (cases' setups copy them).
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         outcomes = list(pool.map(classify, cases))

@@ -9,6 +9,7 @@ With those thresholds map_server reads the image back as the same three classes.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,9 @@ from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from pipeline.plots import plot_text, save_png
 
+# A map cell larger than 100 m or a side over 20,000 pixels is no indoor occupancy grid.
+MAX_MAP_CELL_M = 100.0
+MAX_MAP_PIXELS = 20000
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.25
 PIX_OCCUPIED, PIX_FREE, PIX_UNKNOWN = 0, 254, 205
@@ -89,6 +93,10 @@ def read_map(yaml_path: str | Path) -> tuple[GridSpec, np.ndarray]:
     """Read a map_server PGM+YAML pair (our own, or foreign with the same keys) → (spec, pixels y-up).
 
     Only binary PGM (P5) images are supported.
+
+    Raises:
+        InputError: a YAML without image/resolution/origin, a resolution that is not a positive
+            finite cell size, a missing image, or an image that is not a whole P5 PGM.
     """
     yaml_path = Path(yaml_path)
     fields = _map_fields(yaml_path)
@@ -98,7 +106,29 @@ def read_map(yaml_path: str | Path) -> tuple[GridSpec, np.ndarray]:
         origin = [float(v) for v in fields["origin"].strip("[]").split(",")]
     except (KeyError, ValueError):
         raise InputError(f"{yaml_path}: not a map_server YAML (image, resolution, origin)") from None
-    data = image.read_bytes()
+    if not (math.isfinite(res) and 0 < res <= MAX_MAP_CELL_M):
+        raise InputError(f"{yaml_path}: resolution {res:g} is not a cell size in (0, {MAX_MAP_CELL_M:g}] m")
+    if len(origin) < 2 or not all(math.isfinite(v) for v in origin):
+        raise InputError(f"{yaml_path}: origin must be [x, y, yaw] in finite metres")
+    try:
+        data = image.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{yaml_path}: cannot read its image {image} ({exc.strerror or exc})") from None
+    if not data.startswith(b"P5"):
+        raise InputError(f"{image}: only binary PGM (P5) is supported")
+    try:
+        w, h, start = _pgm_header(data)
+    except (ValueError, IndexError):
+        raise InputError(f"{image}: not a whole binary PGM (P5) header (width, height, maxval < 256, "
+                         f"at most {MAX_MAP_PIXELS} pixels a side)") from None
+    if len(data) < start + w * h:
+        raise InputError(f"{image}: truncated ({len(data) - start} of {w * h} pixel bytes)")
+    pixels = np.frombuffer(data[start : start + w * h], dtype=np.uint8).reshape(h, w)
+    return GridSpec(origin[0], origin[1], res, w, h), np.flipud(pixels).copy()
+
+
+def _pgm_header(data: bytes) -> tuple[int, int, int]:
+    """(width, height, offset of the pixels) of a P5 PGM with maxval < 256; ValueError otherwise."""
     tokens: list[bytes] = []
     pos = 0
     while len(tokens) < 4:  # magic, width, height, maxval — comments allowed between them
@@ -108,15 +138,18 @@ def read_map(yaml_path: str | Path) -> tuple[GridSpec, np.ndarray]:
             pos = data.index(b"\n", pos) + 1
             continue
         end = pos
-        while not data[end : end + 1].isspace():
+        while end < len(data) and not data[end : end + 1].isspace():
             end += 1
+        if end == pos:
+            raise ValueError("short header")
         tokens.append(data[pos:end])
         pos = end
     if tokens[0] != b"P5":
-        raise InputError(f"{image}: only binary PGM (P5) is supported")
-    w, h = int(tokens[1]), int(tokens[2])
-    pixels = np.frombuffer(data[pos + 1 : pos + 1 + w * h], dtype=np.uint8).reshape(h, w)
-    return GridSpec(origin[0], origin[1], res, w, h), np.flipud(pixels).copy()
+        raise ValueError("not P5")
+    w, h, maxval = int(tokens[1]), int(tokens[2]), int(tokens[3])
+    if not (0 < w <= MAX_MAP_PIXELS and 0 < h <= MAX_MAP_PIXELS and 0 < maxval < 256):
+        raise ValueError("size")
+    return w, h, pos + 1
 
 
 def write_png(

@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import BagError, InputError
+from pipeline.limits import TIMESTAMP
+from pipeline.text import sanitize_for_terminal
 from pipeline.trajectory import NS_PER_S, Trajectory
 
 SIDECAR_TUM = "wifi_survey_trajectory.tum"
@@ -61,11 +63,18 @@ def parse_tum(text: str, source: str = "tum", frame: str = "map") -> Trajectory:
         try:
             stamps.append(_seconds_to_ns(parts[0]))
             rows.append(tuple(float(v) for v in parts[1:]))
-        except ValueError:
-            raise InputError(f"TUM line {n}: not a number in {line[:60]!r}") from None
+        except (ValueError, OverflowError):
+            raise InputError(f"TUM line {n}: not a number in {sanitize_for_terminal(line, 60)!r}") from None
+        if not TIMESTAMP.contains(stamps[-1] / NS_PER_S):
+            raise InputError(f"TUM line {n}: time {parts[0][:30]} s is outside {TIMESTAMP.describe()}")
     if not rows:
         raise InputError("TUM trajectory has no poses")
     a = np.asarray(rows)
+    bad = ~np.isfinite(a).all(axis=1)
+    if bad.any():
+        raise InputError(f"TUM pose {int(np.flatnonzero(bad)[0]) + 1}: not a finite number (NaN or inf)")
+    if len(rows) < 2:  # a position between poses is interpolated: one pose places nothing
+        raise InputError("TUM trajectory has one pose; at least two are needed")
     qx, qy, qz, qw = a[:, 3], a[:, 4], a[:, 5], a[:, 6]
     yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     return Trajectory.build(np.asarray(stamps, dtype=np.int64), a[:, 0], a[:, 1], yaw, frame, source)

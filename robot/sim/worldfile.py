@@ -33,6 +33,9 @@ from robot.sim.world import (
     World,
 )
 
+# A world is one site: the largest buildings are 1–2 km long (pipeline.limits.COORDINATE_SPAN_M),
+# so 10 km from the origin is generous; a bigger number is a typo that would break the grids.
+MAX_COORDINATE_M = 10_000.0
 _BSSID_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
 _TOP_KEYS = {
     "name",
@@ -87,6 +90,13 @@ class _Table:
             raise InputError(f"{self.where}: {key!r} must be a finite number")
         return float(v)
 
+    def coordinate(self, key: str) -> float:
+        """A position in metres, within the span any building could have (`MAX_COORDINATE_M`)."""
+        v = self.number(key)
+        if abs(v) > MAX_COORDINATE_M:
+            raise InputError(f"{self.where}: {key!r} = {v:g} m is outside ±{MAX_COORDINATE_M:g} m")
+        return v
+
     def integer(self, key: str, default: int | None = None) -> int:
         v = self._get(key, default is None)
         if v is None:
@@ -139,9 +149,9 @@ def _point(v: Any, where: str) -> tuple[float, float]:
         not isinstance(v, list)
         or len(v) != 2
         or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)
-        or not all(math.isfinite(c) for c in v)
+        or not all(math.isfinite(c) and abs(c) <= MAX_COORDINATE_M for c in v)
     ):
-        raise InputError(f"{where} must be [x, y] numbers")
+        raise InputError(f"{where} must be [x, y] numbers within ±{MAX_COORDINATE_M:g} m")
     return (float(v[0]), float(v[1]))
 
 
@@ -268,7 +278,7 @@ def _world_from_dict(data: dict[str, Any], source: str) -> World:
     aps = _aps(_array_of_tables(data, "ap"))
 
     st = _Table(data.get("start") or {}, "[start]")
-    start = Pose2D(st.number("x"), st.number("y"), math.radians(st.number("yaw_deg", 0.0)))
+    start = Pose2D(st.coordinate("x"), st.coordinate("y"), math.radians(st.number("yaw_deg", 0.0)))
     st.finish()
 
     world = World(
@@ -357,7 +367,7 @@ def _aps(raws: list) -> tuple[AccessPoint, ...]:
             raise InputError(f"{where}: behaviour must be one of {', '.join(BEHAVIOURS)}")
         path = t.points("path", required=False) or []
         if t.has("x") or t.has("y") or not path:
-            x, y = t.number("x"), t.number("y")
+            x, y = t.coordinate("x"), t.coordinate("y")
         else:
             x, y = path[0]
         appear = t.number("appear_s", 0.0)

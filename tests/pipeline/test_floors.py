@@ -105,20 +105,20 @@ def test_rows_without_buildings_have_no_building_column() -> None:
 def test_sidecar_reader(tmp_path: Path) -> None:
     csv = tmp_path / "fp.csv"
     csv.write_text("Timestamp,X_Pos,Y_Pos,a\n0,0,0,-50\n1,1,0,-60\n2,2,0,-70\n")
-    assert read_row_floors(csv, 3) is None  # no sidecar
+    assert read_row_floors(csv, np.array([0.0, 1.0, 2.0])) is None  # no sidecar
     side = tmp_path / "fp.rows.csv"
     side.write_text("Timestamp,x\n0,0\n1,1\n2,2\n")
-    assert read_row_floors(csv, 3) is None  # a sidecar without a floor column
+    assert read_row_floors(csv, np.array([0.0, 1.0, 2.0])) is None  # a sidecar without a floor column
     side.write_text("Timestamp,floor,building\n0,3,0\n1,3.0,\n2,-1,B\n")
-    rows = read_row_floors(csv, 3)
+    rows = read_row_floors(csv, np.array([0.0, 1.0, 2.0]))
     assert isinstance(rows, RowFloors)
     assert rows.floor.tolist() == [3, 3, -1] and rows.building is not None
     assert rows.building.tolist() == ["0", "", "B"]
     with pytest.raises(InputError, match=r"fp.rows.csv: 3 rows but the CSV has 4"):
-        read_row_floors(csv, 4)
+        read_row_floors(csv, np.arange(4.0))
     side.write_text("Timestamp,floor\n0,3\n1,two\n2,1\n")
     with pytest.raises(InputError, match=r"fp.rows.csv line 3 floor: 'two' is not a floor number"):
-        read_row_floors(csv, 3)
+        read_row_floors(csv, np.array([0.0, 1.0, 2.0]))
 
 
 def test_floor_file_names() -> None:

@@ -174,7 +174,7 @@ def bad_option_commands(inputs: dict[str, Path], tmp_path: Path) -> list[list[st
         ["simulate", "--duration", "1", "--out", f"{csv}/s"],
         ["simulate", "--duration", "1", "--seed", "-1", "--out", str(out / "s3")],
         ["demo", "--duration", "inf", "--out", str(out / "d")],
-        ["demo", "--fast", "--duration", "5", "--out", f"{UNWRITABLE}/d"],
+        ["demo", "--fast", "--duration", "30", "--out", f"{UNWRITABLE}/d"],
         ["locate", model, "--timeout", "nan", "--count", "1"], ["locate", model, "--seed", "-5"],
         ["slam", bag, "--out", "", "--no-store"],
     ]

@@ -77,7 +77,7 @@ def test_locate_live_in_simulator_with_truth(demo_dir, capsys) -> None:
 
 
 def test_demo_refuses_non_empty_out(demo_dir, capsys) -> None:
-    assert main(["demo", "--out", str(demo_dir), "--duration", "5"]) == 2
+    assert main(["demo", "--out", str(demo_dir), "--duration", "30"]) == 2
     assert "not empty" in capsys.readouterr().err
 
 

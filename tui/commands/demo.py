@@ -31,7 +31,7 @@ from pipeline.errors import InputError
 from pipeline.outputs import guard_outputs, output_path
 from robot.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
 from tui.jsonout import print_json
-from tui.options import positive_float, seed
+from tui.options import demo_duration, seed
 
 GRID_SPACINGS = (0.99, 0.66)
 VISIT_S = 120.0  # the second visit's survey length (capped at --duration)
@@ -41,7 +41,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("demo", help="simulate → export → train → evaluate → report, headless",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="wifi-survey-demo", help="output directory (new or empty)")
-    p.add_argument("--duration", type=positive_float, default=320.0,
+    p.add_argument("--duration", type=demo_duration, default=320.0,
                    help="simulated survey seconds (default: 320)")
     p.add_argument("--seed", type=seed, default=1, help="simulator and training seed (default: 1)")
     p.add_argument("--fast", action="store_true", help="smoke-test settings (fewer epochs, short grids)")
@@ -148,7 +148,7 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     table = exported.table
     if len(table) < 10:
         raise InputError(f"the survey gave only {len(table)} reference points; use a longer --duration")
-    truth = read_truth(out / "survey.csv", len(table))
+    truth = read_truth(out / "survey.csv", table.timestamp)
 
     step("train + evaluate: auto, DNN, KNN, WKNN on the random (optimistic) and blocked splits")
     dnn = TrainConfig(model="dnn", seed=seed, epochs=20 if fast else 100)
@@ -175,7 +175,7 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     headless_survey(visit_cfg, min(duration_s, 20.0 if fast else VISIT_S), visit_dir / "bag", world=world,
                     start_ns=start_ns + round(duration_s * 1e9))
     visit = export_bag(visit_dir / "bag", visit_dir / "visit2.csv")
-    visit_truth = read_truth(visit_dir / "visit2.csv", len(visit.table))
+    visit_truth = read_truth(visit_dir / "visit2.csv", visit.table.timestamp)
     errors_by_split["visit2"] = {}
     for name in kinds:
         exp = experiments[(name, "block")]  # trained without the held-out blocks of survey 1

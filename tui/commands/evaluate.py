@@ -54,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.modeldir import load, update_metrics
     from pipeline.plots import plot_error_cdf, plot_predictions_by_floor
 
-    record_key = args.record_as or (Path(args.csv).name if args.record else None)
+    record_key = args.record_as
+    if record_key is None and args.record:
+        record_key = Path(args.csv).name
     if record_key is not None and not record_key.strip():
         raise InputError("--record-as needs a name")
     if args.plots is not None:

@@ -69,7 +69,7 @@ def floor_jobs(table: FingerprintTable, csv: Path, out: Path, floor: str | None
     from pipeline.fingerprints import rows_path
     from pipeline.floors import floor_file_name, parse_floor, read_row_floors
 
-    floors = read_row_floors(csv, len(table))
+    floors = read_row_floors(csv, table.timestamp)
     if floor is not None:
         wanted = parse_floor(floor, "--floor")
         if floors is None:

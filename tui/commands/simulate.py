@@ -18,7 +18,7 @@ from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section, rules
 from tui.commands.drive import add_floor_options, apply_floor_options
 from tui.jsonout import print_json
-from tui.options import non_negative_float, positive_float, seed
+from tui.options import non_negative_float, positive_float, seed, survey_duration
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -26,7 +26,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "simulate", help="headless survey in the simulator (autopilot covering the room) → bag",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--duration", type=positive_float, default=320.0, help="simulated seconds (default: 320)")
+    p.add_argument("--duration", type=survey_duration, default=320.0, help="simulated seconds (default: 320)")
     p.add_argument("--seed", type=seed, default=None, help="simulator seed (default: [sim] seed)")
     p.add_argument("--out", "-o", required=True, help="bag directory to create (must not exist)")
     p.add_argument("--world", help="world TOML (default: [sim] world, else the packaged office)")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -87,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     result: OfflineResult | None = None
     if args.import_tum or args.import_bag:
         traj = _imported(args)
+        _check_overlap(bag_dir, traj)
         grid = _map_at_poses(bag_dir, traj, args.scan_topic)
         summary["source"] = traj.source
     else:
@@ -166,6 +168,22 @@ def _imported(args: argparse.Namespace) -> Trajectory:
         f"bag:{Path(args.import_bag).name}:{traj.source}",
         traj.notes,
     )
+
+
+def _check_overlap(bag_dir: Path, traj: Trajectory) -> None:
+    """An imported trajectory must cover some of the bag's time, else it would place nothing."""
+    from pipeline import bagread
+    from pipeline.trajectory import NS_PER_S
+
+    with bagread.open_bag(bag_dir) as bag:
+        start, end = bag.info.start_ns, bag.info.end_ns
+    t0, t1 = int(traj.stamps[0]), int(traj.stamps[-1])
+    if t1 < start or t0 > end:
+        def when(ns: int) -> str:
+            return time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(ns / NS_PER_S)) + " UTC"
+
+        raise InputError(f"{traj.source}: its poses ({when(t0)} … {when(t1)}) do not overlap the bag's time "
+                         f"({when(start)} … {when(end)}): another survey's trajectory, or another clock?")
 
 
 def _map_at_poses(bag_dir: Path, traj: Trajectory, topic: str) -> OccupancyGrid | None:

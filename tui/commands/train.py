@@ -225,6 +225,8 @@ def print_report(report: dict[str, Any], out: Any = None) -> None:
         )
     if "holdout_skipped" in report:
         print(f"  no held-out score: {report['holdout_skipped']}", file=out)
+    if "selection_skipped" in report:
+        print(f"  no model selection: {report['selection_skipped']}", file=out)
     if "holdout" in report:
         print("  held-out rows (never seen by training or selection):", file=out)
         for line in metrics_lines(report["holdout"]):
@@ -249,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.dataset import read_dataset
     from pipeline.evaluate import truth_from_extras
     from pipeline.fingerprints import rows_path
-    from pipeline.modeldir import save
+    from pipeline.modeldir import check_replaceable, save
     from pipeline.trainrun import run_training
 
     config = config_from_args(args)
@@ -260,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
     guard_outputs(directories=[args.output], inputs=[args.csv, rows_path(args.csv)])
     if Path(args.output).exists() and not args.force:
         raise InputError(f"model directory exists: {args.output} (use --force to replace it)")
+    check_replaceable(args.output)  # before the training, not after it
     table = read_dataset(args.csv)
     truth = truth_from_extras(table)
     with rich_progress(enabled=not args.json) as progress:

@@ -21,6 +21,7 @@ import math
 import os
 import secrets
 import shutil
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -309,8 +310,12 @@ def _read_store(directory: Path) -> Store:
     weights = directory / MODEL_PT
     if weights.is_file():
         try:
-            store.tensors = dict(torch.load(weights, weights_only=True))
-        except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
+            with warnings.catch_warnings():  # a damaged file's pickle-protocol warning: noise here
+                warnings.simplefilter("ignore")
+                store.tensors = dict(torch.load(weights, weights_only=True))
+        # torch.load on a damaged file raises whatever its unpickler meets first (UnpicklingError,
+        # RuntimeError, EOFError, KeyError, UnicodeDecodeError, ...): all mean "not our weights"
+        except Exception as exc:
             raise InputError(f"{weights}: unreadable weights ({str(exc).splitlines()[0][:200]})") from None
     npz = directory / KNN_NPZ
     if npz.is_file():

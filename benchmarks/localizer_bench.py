@@ -206,15 +206,20 @@ def simulator_sets(work: Path) -> list[dict[str, Any]]:
 
 
 def campus(n: int = 20000, aps: int = 520, seed: int = 0) -> FingerprintTable:
-    """A UJIIndoorLoc-sized synthetic campus: 3 buildings × 4 floors, APs heard within their building."""
-    rng = np.random.default_rng(seed)
+    """A UJIIndoorLoc-sized synthetic campus: 3 buildings × 4 floors, APs heard within their building.
+
+    The buildings and APs are one fixed layout; `seed` draws the rows (a test set is the same campus
+    visited again, not another campus).
+    """
+    layout = np.random.default_rng(0)
     origins = np.array([[0.0, 0.0], [120.0, 40.0], [240.0, 0.0]])
+    ap_b = layout.integers(0, 3, aps)
+    ap_f = layout.integers(0, 4, aps)
+    ap_xy = origins[ap_b] + layout.uniform(0, 60, (aps, 2))
+    rng = np.random.default_rng(1000 + seed)
     b = rng.integers(0, 3, n)
     floor = rng.integers(0, 4, n)
     xy = origins[b] + rng.uniform(0, 60, (n, 2))
-    ap_b = rng.integers(0, 3, aps)
-    ap_f = rng.integers(0, 4, aps)
-    ap_xy = origins[ap_b] + rng.uniform(0, 60, (aps, 2))
     d = np.linalg.norm(xy[:, None, :] - ap_xy[None], axis=2) + 1
     rssi = -40 - 30 * np.log10(d) - 12 * np.abs(floor[:, None] - ap_f[None]) + rng.normal(0, 3, d.shape)
     rssi[(b[:, None] != ap_b[None]) | (rssi < -95)] = np.nan

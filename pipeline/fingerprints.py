@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -137,14 +139,13 @@ def read_frame(path: str | Path, nrows: int | None = None) -> tuple[pd.DataFrame
 def first_short_line(path: Path, n_fields: int, nrows: int | None = None) -> tuple[int, int] | None:
     """(line number, values) of the first non-blank line with fewer than `n_fields` values, or None."""
     data = path.read_bytes()
+    counts: Iterable[int | None]
     if b'"' in data:  # quoted cells may hold the delimiter: the csv module counts them right
-        with path.open(newline="", encoding="utf-8", errors="replace") as f:
-            counts = (len(row) if any(row) else None for row in csv.reader(f))
-            lines = list(itertools.islice(counts, None if nrows is None else nrows + 1))
+        rows = csv.reader(io.StringIO(data.decode("utf-8", errors="replace"), newline=""))
+        counts = (len(row) if any(row) else None for row in rows)
     else:
-        lines = [line.count(b",") + 1 if line.strip() else None
-                 for line in data.splitlines()[: None if nrows is None else nrows + 1]]
-    for number, got in enumerate(lines, start=1):
+        counts = (line.count(b",") + 1 if line.strip() else None for line in data.splitlines())
+    for number, got in enumerate(itertools.islice(counts, None if nrows is None else nrows + 1), start=1):
         if got is not None and got < n_fields:
             return number, got
     return None

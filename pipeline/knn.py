@@ -115,8 +115,10 @@ def vote(labels: np.ndarray, dist: np.ndarray, weighted: bool) -> np.ndarray:
         return np.empty(len(labels), dtype=labels.dtype)
     w = neighbour_weights(dist, weighted)
     # every neighbour's label's share (q, k): its weight summed over the neighbours with that label
-    same = labels[:, :, None] == labels[:, None, :]
-    share = (same * w[:, None, :]).sum(axis=2)
+    # (a column at a time: memory q × k, not q × k × k, for an evaluate of 20,000 rows)
+    share = np.empty(labels.shape)
+    for i in range(labels.shape[1]):
+        share[:, i] = np.where(labels == labels[:, i : i + 1], w, 0.0).sum(axis=1)
     # the first neighbour holding a largest share is the nearest occurrence of the winning label
     first_best = np.argmax(share >= share.max(axis=1, keepdims=True) - 1e-12, axis=1)
     return labels[np.arange(len(labels)), first_best]

@@ -205,7 +205,11 @@ def save(localizer: Localizer, directory: str | Path, candidates: str | None = N
         if directory.exists():
             retired = staging.with_suffix(".old")
             os.rename(directory, retired)
-            os.rename(staging, directory)
+            try:
+                os.rename(staging, directory)
+            except BaseException:
+                os.rename(retired, directory)  # the previous model back in its place
+                raise
             shutil.rmtree(retired, ignore_errors=True)
         else:
             os.rename(staging, directory)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from pipeline.errors import BagError, InputError
 
 if TYPE_CHECKING:
+    from pipeline.bagread import BagInfo
     from pipeline.slam.occupancy import OccupancyGrid
     from pipeline.slam.offline import OfflineResult
     from pipeline.trajectory import Trajectory
@@ -88,7 +89,6 @@ def run(args: argparse.Namespace) -> int:
     result: OfflineResult | None = None
     if args.import_tum or args.import_bag:
         traj = _imported(args)
-        _check_overlap(bag_dir, traj)
         grid = _map_at_poses(bag_dir, traj, args.scan_topic)
         summary["source"] = traj.source
     else:
@@ -170,13 +170,11 @@ def _imported(args: argparse.Namespace) -> Trajectory:
     )
 
 
-def _check_overlap(bag_dir: Path, traj: Trajectory) -> None:
+def _check_overlap(info: BagInfo, traj: Trajectory) -> None:
     """An imported trajectory must cover some of the bag's time, else it would place nothing."""
-    from pipeline import bagread
     from pipeline.trajectory import NS_PER_S
 
-    with bagread.open_bag(bag_dir) as bag:
-        start, end = bag.info.start_ns, bag.info.end_ns
+    start, end = info.start_ns, info.end_ns
     t0, t1 = int(traj.stamps[0]), int(traj.stamps[-1])
     if t1 < start or t0 > end:
         def when(ns: int) -> str:
@@ -187,7 +185,11 @@ def _check_overlap(bag_dir: Path, traj: Trajectory) -> None:
 
 
 def _map_at_poses(bag_dir: Path, traj: Trajectory, topic: str) -> OccupancyGrid | None:
-    """Mapping with known poses: every scan inserted at the trajectory's pose (None: no scans)."""
+    """Mapping with known poses: every scan inserted at the trajectory's pose (None: no scans).
+
+    Raises:
+        InputError: the trajectory does not overlap the bag's time (`_check_overlap`).
+    """
     import numpy as np
 
     from pipeline import bagread
@@ -199,6 +201,7 @@ def _map_at_poses(bag_dir: Path, traj: Trajectory, topic: str) -> OccupancyGrid 
     params = SlamParams.offline()
     grid = params.new_grid()
     with bagread.open_bag(bag_dir) as bag:
+        _check_overlap(bag.info, traj)
         if not bag.has(topic):
             return None
         frame = next((m.msg.header.frame_id.lstrip("/") for m in bag.messages([topic])), "")

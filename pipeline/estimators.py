@@ -18,6 +18,9 @@ prefixed by the part's key), so both load with `allow_pickle=False` / `weights_o
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -127,11 +130,30 @@ class PlaceModel:
     floor: np.ndarray | None  # (n,) int64 per training row
     building: np.ndarray | None  # (n,) str per training row
 
+    _memo: threading.local = field(default_factory=threading.local, init=False, repr=False, compare=False)
+
     def predict_rssi(self, rssi: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        memo = getattr(self._memo, "entry", None)
+        if memo is not None and memo[0] is rssi and memo[1] is not None:
+            return memo[1]
         idx, dist = self.knn.neighbours(transform(self.spec, rssi))
         floor = None if self.floor is None else vote(self.floor[idx], dist, self.knn.weighted)
         building = None if self.building is None else vote(self.building[idx], dist, self.knn.weighted)
+        if memo is not None and memo[0] is rssi:
+            self._memo.entry = (rssi, (floor, building))
         return floor, building
+
+    @contextmanager
+    def answering(self, rssi: np.ndarray) -> Iterator[None]:
+        """Within the block, the vote for this very array is computed once: a blend of per-building
+        parts and the localizer's own floor/building all ask it (on 20,000 stored fingerprints it
+        is the costliest step of a prediction). Per thread; any other array is voted afresh."""
+        previous = getattr(self._memo, "entry", None)
+        self._memo.entry = (rssi, None)
+        try:
+            yield
+        finally:
+            self._memo.entry = previous
 
     def to_json(self, store: Store) -> dict[str, Any]:
         store.arrays["places.features"] = self.knn.features

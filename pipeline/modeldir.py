@@ -90,15 +90,20 @@ class Localizer:
 
     def predict_rssi(self, rssi: np.ndarray) -> np.ndarray:
         """(n, 2) positions from RSSI rows in the model's AP order (NaN = unheard)."""
-        return self.regressor.predict_rssi(np.asarray(rssi, float))
+        rssi = np.asarray(rssi, float)
+        if self.places is None:
+            return self.regressor.predict_rssi(rssi)
+        with self.places.answering(rssi):
+            return self.regressor.predict_rssi(rssi)
 
     def predict_full(self, rssi: np.ndarray) -> Prediction:
         """Positions, floors and buildings from RSSI rows in the model's AP order."""
         rssi = np.asarray(rssi, float)
-        xy = self.regressor.predict_rssi(rssi)
         if self.places is None:
-            return Prediction(xy)
-        floor, building = self.places.predict_rssi(rssi)
+            return Prediction(self.regressor.predict_rssi(rssi))
+        with self.places.answering(rssi):
+            xy = self.regressor.predict_rssi(rssi)
+            floor, building = self.places.predict_rssi(rssi)
         return Prediction(xy, floor, building)
 
     def predict_table(self, table: FingerprintTable) -> tuple[np.ndarray, ApMatch]:

@@ -617,7 +617,7 @@ def _refit(
         )
     epochs = int(np.median(best.best_epochs)) if best.best_epochs else config.epochs
     members = DNN_ENSEMBLE if best.params["ensemble"] > 1 else 1
-    if len(table) > LARGE_BATCH_ROWS:  # a big table: the members the folds scored, at most LARGE_EPOCHS epochs
+    if len(table) > LARGE_BATCH_ROWS:  # big: the members the folds scored, at most LARGE_EPOCHS epochs
         members, epochs = min(members, int(best.params["ensemble"])), min(epochs, LARGE_EPOCHS)
     cfg = dataclasses.replace(
         config,

@@ -318,8 +318,21 @@ def dnn_members(part: Part) -> list[PaperDNN]:
     """Every network in a part tree (for tests and descriptions)."""
     if isinstance(part, DNNPart):
         return list(part.nets)
+    return [n for p in subparts(part) for n in dnn_members(p)]
+
+
+def subparts(part: Part) -> list[Part]:
+    """The parts a part is made of (none for a leaf)."""
     if isinstance(part, BlendPart):
-        return [n for _, p in part.parts for n in dnn_members(p)]
+        return [p for _, p in part.parts]
     if isinstance(part, PerPlacePart):
-        return [n for p in part.parts.values() for n in dnn_members(p)]
+        return list(part.parts.values())
     return []
+
+
+def survey_positions(part: Part) -> np.ndarray | None:
+    """(n, 2) positions of the fingerprints a part tree stores (its KNN parts'), None if none."""
+    if isinstance(part, KNNPart):
+        return part.knn.positions
+    found = [p for p in (survey_positions(s) for s in subparts(part)) if p is not None]
+    return np.vstack(found) if found else None

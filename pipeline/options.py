@@ -123,3 +123,8 @@ class TrainConfig:
         if "hidden" in kwargs:
             kwargs["hidden"] = tuple(int(h) for h in kwargs["hidden"])
         return cls(**kwargs)
+
+
+# Tracking (`locate --track`, pipeline/tracking.py): here so that --help needs no numpy.
+TRACK_PARTICLES = 2000
+NO_MAP_RADIUS_M = 1.5  # without a map: the free space is this close to a surveyed position

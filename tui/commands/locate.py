@@ -7,6 +7,12 @@ as fast as the CPU allows unless `--realtime`, the simulator seed differs from t
 (another visit: same building and radio field, new scan noise), and each estimate is printed
 with the true position and the error. APs the model never saw are ignored; a scan with no AP the model knows
 is reported as such. `--json` prints one JSON object per scan (JSON lines).
+
+`--track` filters the scans over time (pipeline/tracking.py: a particle filter on the free space
+of `--map`, with the bag's or the robot's odometry when there is some, else a random walk): each
+line gives the tracked position and its spread beside the single-scan estimate, a bag also the
+smoothed track (the whole bag's evidence), and the summary scores all three against the ground
+truth (simulator) or the bag's own poses. `--png` draws the track on the map.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from pipeline.errors import InputError
 
 if TYPE_CHECKING:
     from pipeline.modeldir import Localizer
+from pipeline.options import NO_MAP_RADIUS_M, TRACK_PARTICLES
 from tui.jsonout import print_json
 from tui.options import positive_float, seed
 
@@ -42,6 +49,19 @@ class Estimate:
     true_x: float | None = None
     true_y: float | None = None
     error_m: float | None = None
+
+
+@dataclass
+class TrackedEstimate(Estimate):
+    """One scan's estimate with the track's (`--track`)."""
+
+    track_x: float | None = None
+    track_y: float | None = None
+    track_spread_m: float | None = None
+    smoothed_x: float | None = None  # a bag: given every scan
+    smoothed_y: float | None = None
+    track_error_m: float | None = None
+    smoothed_error_m: float | None = None
 
 
 def estimate(localizer: Localizer, index: int, t_s: float, observations: dict[str, float],
@@ -98,6 +118,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=positive_float, default=10.0,
                    help="live: give up after this many seconds without a scan (default: 10)")
     p.add_argument("--json", action="store_true", help="one JSON object per scan (JSON lines)")
+    trk = p.add_argument_group("tracking (--track)")
+    trk.add_argument("--track", action="store_true",
+                     help="filter the scans over time (particle filter on the map's free space)")
+    trk.add_argument("--map", metavar="MAP.yaml",
+                     help="occupancy map (map_server YAML, e.g. from `wifi-survey slam`); default: no walls, "
+                          f"within {NO_MAP_RADIUS_M:g} m of the survey's positions")
+    trk.add_argument("--no-odometry", action="store_true",
+                     help="ignore odometry: a random walk (what a phone would give)")
+    trk.add_argument("--particles", type=int, default=TRACK_PARTICLES,
+                     help=f"particles (default: {TRACK_PARTICLES})")
+    trk.add_argument("--png", metavar="FILE", help="a PNG of the track on the map")
     p.set_defaults(run=run)
 
 
@@ -148,6 +179,96 @@ def locate_bag(localizer: Localizer, bag_path: str, count: int | None, as_json: 
         _emit(e, as_json)
         out.append(e)
     return out
+
+
+def _track_config(localizer: Localizer, particles: int) -> Any:
+    from pipeline.tracking import TrackConfig
+    from pipeline.trackrun import observation_sigma
+
+    if not 10 <= particles <= 1_000_000:
+        raise InputError(f"--particles must be in [10, 1000000], got {particles}")
+    return TrackConfig(particles=particles, sigma_m=observation_sigma(localizer))
+
+
+def track_bag(localizer: Localizer, args: argparse.Namespace) -> tuple[list[TrackedEstimate], dict[str, Any]]:
+    """Every scan of a bag filtered (and smoothed) over time; the errors of all three."""
+    import numpy as np
+
+    from pipeline.trackrun import free_space, run_track, track_errors, track_inputs
+
+    space = free_space(localizer, args.map)
+    inputs = track_inputs(localizer, args.bag, args.count)
+    track = run_track(inputs, space, _track_config(localizer, args.particles),
+                      use_odometry=not args.no_odometry)
+    out = []
+    for i, point in enumerate(track.points):
+        single = inputs.single[i]
+        xy = (None, None) if not np.all(np.isfinite(single)) else (float(single[0]), float(single[1]))
+        e = TrackedEstimate(i, round(float(inputs.t_s[i]), 3), int(inputs.aps_heard[i]),
+                            int(inputs.aps_known[i]), *xy)
+        e.track_x, e.track_y = float(point.xy[0]), float(point.xy[1])
+        e.track_spread_m = round(point.spread_m, 3)
+        if track.smoothed is not None:
+            e.smoothed_x, e.smoothed_y = (float(v) for v in track.smoothed[i])
+        ref = None if inputs.reference is None else inputs.reference[i]
+        if ref is not None and np.all(np.isfinite(ref)):
+            e.true_x, e.true_y = float(ref[0]), float(ref[1])
+            if e.x is not None:
+                e.error_m = float(np.hypot(*(single - ref)))
+            e.track_error_m = float(np.hypot(*(point.xy - ref)))
+            if track.smoothed is not None:
+                e.smoothed_error_m = float(np.hypot(*(track.smoothed[i] - ref)))
+        out.append(e)
+    report = {"odometry": track.used_odometry, "map": args.map, "particles": args.particles,
+              "errors": track_errors(inputs, track),
+              "in_wall": {name: int(space.in_wall(xy).sum()) for name, xy in
+                          (("tracked", track.filtered), ("smoothed", track.smoothed)) if xy is not None}}
+    if args.png:
+        from pipeline.slam.mapio import write_png
+
+        prob = np.where(space.occupied, 1.0, np.where(space.free, 0.0, 0.5))
+        lines = {"single scan": inputs.single[np.all(np.isfinite(inputs.single), axis=1)],
+                 "tracked": track.filtered}
+        if track.smoothed is not None:
+            lines["smoothed"] = track.smoothed
+        if inputs.reference is not None:
+            lines[f"truth ({inputs.reference_name})"] = inputs.reference
+        write_png(args.png, space.spec, prob, lines, title=f"track of {args.bag}")
+        report["png"] = args.png
+    return out, report
+
+
+def format_tracked(e: TrackedEstimate) -> str:
+    line = format_estimate(e)
+    if e.track_x is not None:
+        line += f"  | track {e.track_x:7.2f} {e.track_y:7.2f} ±{e.track_spread_m:4.2f}"
+        if e.track_error_m is not None:
+            line += f" error {e.track_error_m:5.2f}"
+    if e.smoothed_x is not None:
+        line += f"  | smoothed {e.smoothed_x:7.2f} {e.smoothed_y:7.2f}"
+        if e.smoothed_error_m is not None:
+            line += f" error {e.smoothed_error_m:5.2f}"
+    return line
+
+
+def track_summary(report: dict[str, Any]) -> str:
+    """Tracked, smoothed and single-scan errors side by side, one line each."""
+    errors = report["errors"]
+    motion = "odometry" if report["odometry"] else "random walk (no odometry)"
+    head = f"track: {motion}, {report['particles']} particles, map {report['map'] or 'none'}"
+    if not errors:
+        return head + "; no reference poses in the bag: no errors"
+    lines = [head, f"errors vs {errors['reference']} over {errors['scans']} scans:"]
+    base = errors["single_scan"]["mean_m"] if errors.get("single_scan") else None
+    for name in ("single_scan", "tracked", "smoothed"):
+        m = errors.get(name)
+        if not m:
+            continue
+        gain = f"  ({100 * (m['mean_m'] / base - 1):+.0f} %)" if base and name != "single_scan" else ""
+        lines.append(f"  {name.replace('_', '-'):12s} mean {m['mean_m']:.2f} m  median {m['median_m']:.2f}  "
+                     f"P95 {m['p95_m']:.2f}{gain}")
+    lines.append("  estimates inside a wall: " + ", ".join(f"{k} {v}" for k, v in report["in_wall"].items()))
+    return "\n".join(lines)
 
 
 def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, timeout_s: float,
@@ -239,6 +360,18 @@ def run(args: argparse.Namespace) -> int:
     if args.count is not None and args.count < 1:
         raise InputError(f"--count must be >= 1, got {args.count}")
     localizer = load(args.model)
+    if args.track and args.bag:
+        tracked, report = track_bag(localizer, args)
+        for e in tracked:
+            if args.json:
+                print_json(asdict(e), lines=True)
+            else:
+                print(format_tracked(e), flush=True)
+        if args.json:
+            print_json({"summary": report}, lines=True)
+        else:
+            print(track_summary(report))
+        return 0
     if args.bag:
         estimates = locate_bag(localizer, args.bag, args.count, args.json)
     else:

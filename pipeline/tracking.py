@@ -43,7 +43,7 @@ class TrackConfig:
     particles: int = TRACK_PARTICLES
     sigma_m: float = 1.5  # observation: std of the single-scan estimate's error (per axis)
     outlier: float = 0.1  # observation: weight of the uniform term
-    walk_mps: float = 0.5  # no odometry: random-walk std per √s
+    walk_mps: float = 0.35  # no odometry: random-walk std per √s
     max_speed_mps: float = 1.5  # no odometry: no faster than this between scans
     odom_noise: float = 0.1  # odometry: std per metre travelled
     odom_noise_m: float = 0.02  # odometry: std per step
@@ -159,6 +159,39 @@ def _cell_centres(spec: GridSpec) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Observation:
+    """What one scan says about the position: a mixture of isotropic Gaussians (centres, weights
+    summing to 1, per-axis stds). The single-scan estimate alone is one component."""
+
+    centres: np.ndarray  # (m, 2)
+    weights: np.ndarray  # (m,)
+    sigmas: np.ndarray  # (m,) metres
+
+    @classmethod
+    def point(cls, xy: np.ndarray, sigma_m: float) -> Observation:
+        return cls(np.asarray(xy, float).reshape(1, 2), np.ones(1), np.full(1, float(sigma_m)))
+
+    @classmethod
+    def mix(cls, parts: list[tuple[float, Observation]]) -> Observation:
+        """The parts' components in one mixture, each part's weights scaled by its share."""
+        total = sum(w for w, _ in parts)
+        return cls(np.vstack([o.centres for _, o in parts]),
+                   np.concatenate([w / total * o.weights for w, o in parts]),
+                   np.concatenate([o.sigmas for _, o in parts]))
+
+    def density(self, xy: np.ndarray) -> np.ndarray:
+        """(n,) mixture density at (n, 2) positions."""
+        d2 = np.sum((xy[:, None, :] - self.centres[None, :, :]) ** 2, axis=2)
+        var = self.sigmas**2
+        return np.exp(-0.5 * d2 / var) @ (self.weights / (2 * math.pi * var))
+
+    def sample(self, n: int, rng: np.random.Generator, widen: float = 1.0) -> np.ndarray:
+        """(n, 2) positions drawn from the mixture (stds × widen)."""
+        k = rng.choice(len(self.weights), n, p=self.weights)
+        return self.centres[k] + rng.normal(0.0, 1.0, (n, 2)) * (self.sigmas[k] * widen)[:, None]
+
+
+@dataclass(frozen=True)
 class TrackPoint:
     """The filter's answer after one scan."""
 
@@ -200,21 +233,25 @@ class ParticleTracker:
 
     # -- the filter ------------------------------------------------------------------------
     def step(self, t_s: float, single: np.ndarray | None,
-             odom: tuple[float, float, float] | None = None) -> TrackPoint:
+             odom: tuple[float, float, float] | None = None,
+             observation: Observation | None = None) -> TrackPoint:
         """Advance to time `t_s` (seconds) with the scan's single-scan estimate (None when the scan
-        gave none) and the odometry pose (x, y, yaw in its own frame) at that time, if any."""
+        gave none), the odometry pose (x, y, yaw in its own frame) at that time if any, and what
+        the scan says about the position (default: a Gaussian of `sigma_m` around `single`)."""
         cfg, n = self.config, self.config.particles
         single = None if single is None or not np.all(np.isfinite(single)) else np.asarray(single, float)
+        if observation is None and single is not None:
+            observation = Observation.point(single, cfg.sigma_m)
         dt = 0.0 if self._last_t is None else max(float(t_s) - self._last_t, 0.0)
         move = None if odom is None or self._last_odom is None else _increment(self._last_odom, odom)
         if self.xy is None:
-            self._initialise(single, with_heading=odom is not None)
+            self._initialise(observation, with_heading=odom is not None)
         else:
             self._move(move, dt)
         self._last_t, self._last_odom = float(t_s), odom
         redrawn, effective = 0, float(n)
-        if single is not None:
-            like = self._likelihood(single)
+        if observation is not None:
+            like = self._likelihood(observation)
             w = self.weights * like
             total = float(w.sum())
             mean_like = total  # the observation's likelihood under the prediction
@@ -223,12 +260,12 @@ class ParticleTracker:
             self._w_slow += cfg.alpha_slow * (mean_like - self._w_slow)
             self._w_fast += cfg.alpha_fast * (mean_like - self._w_fast)
             if total <= 0 or not np.isfinite(total):
-                self._initialise(single, with_heading=self.heading is not None)
+                self._initialise(observation, with_heading=self.heading is not None)
             else:
                 self.weights = w / total
                 effective = float(1.0 / np.sum(self.weights**2))
                 share = max(0.0, 1.0 - self._w_fast / self._w_slow) if self._w_slow > 0 else 0.0
-                redrawn = self._resample(single, share)
+                redrawn = self._resample(observation, share)
         point = self._estimate(single, effective, redrawn)
         keep = self.rng.choice(n, min(SMOOTH_PARTICLES, n), p=self.weights)
         assert self.xy is not None
@@ -236,18 +273,20 @@ class ParticleTracker:
                                   None if self.heading is None else self.heading[keep].copy(), move, dt))
         return point
 
-    def _initialise(self, single: np.ndarray | None, with_heading: bool) -> None:
+    def _initialise(self, observation: Observation | None, with_heading: bool) -> None:
         n = self.config.particles
-        self.xy = self._around(single, 2.0 * self.config.sigma_m, n) if single is not None \
-            else self.space.sample(n, self.rng)
+        if observation is not None:
+            self.xy = self._around(observation, 2.0, n)
+        else:
+            self.xy = self.space.sample(n, self.rng)
         self.heading = self.rng.uniform(-math.pi, math.pi, n) if with_heading else None
         self.weights = np.full(n, 1.0 / n)
 
-    def _around(self, centre: np.ndarray, sigma: float, n: int) -> np.ndarray:
-        """(n, 2) free positions from a Gaussian around `centre` (uniform free space if it misses)."""
+    def _around(self, observation: Observation, widen: float, n: int) -> np.ndarray:
+        """(n, 2) free positions drawn from the observation (uniform free space if it misses)."""
         out = np.empty((0, 2))
         for _ in range(20):
-            draw = centre + self.rng.normal(0.0, sigma, (4 * n, 2))
+            draw = observation.sample(4 * n, self.rng, widen)
             out = np.vstack([out, draw[self.space.contains(draw)]])
             if len(out) >= n:
                 return out[:n]
@@ -279,14 +318,12 @@ class ParticleTracker:
         total = self.weights.sum()
         self.weights = self.weights / total if total > 0 else np.full(n, 1.0 / n)
 
-    def _likelihood(self, single: np.ndarray) -> np.ndarray:
-        cfg = self.config
+    def _likelihood(self, observation: Observation) -> np.ndarray:
         assert self.xy is not None
-        d2 = np.sum((self.xy - single) ** 2, axis=1)
-        gauss = np.exp(-0.5 * d2 / cfg.sigma_m**2) / (2 * math.pi * cfg.sigma_m**2)
-        return (1.0 - cfg.outlier) * gauss + cfg.outlier / max(self.space.area_m2, 1e-6)
+        outlier = self.config.outlier
+        return (1.0 - outlier) * observation.density(self.xy) + outlier / max(self.space.area_m2, 1e-6)
 
-    def _resample(self, single: np.ndarray, redraw_share: float) -> int:
+    def _resample(self, observation: Observation, redraw_share: float) -> int:
         """Systematic resampling; `redraw_share` of the particles redrawn around the estimate."""
         n = self.config.particles
         assert self.xy is not None
@@ -298,7 +335,7 @@ class ParticleTracker:
         redrawn = round(min(redraw_share, 0.5) * n)
         if redrawn:
             slots = self.rng.choice(n, redrawn, replace=False)
-            self.xy[slots] = self._around(single, self.config.sigma_m, redrawn)
+            self.xy[slots] = self._around(observation, 1.0, redrawn)
             if self.heading is not None:
                 self.heading[slots] = self.rng.uniform(-math.pi, math.pi, redrawn)
         self.weights = np.full(n, 1.0 / n)

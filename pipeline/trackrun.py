@@ -17,8 +17,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.estimators import survey_positions
-from pipeline.tracking import FreeSpace, ParticleTracker, TrackConfig, TrackPoint
+from pipeline.estimators import GPPart, place_key, subparts, survey_positions
+from pipeline.features import scan_row, transform
+from pipeline.radiomap import GPRadioMap
+from pipeline.tracking import FreeSpace, Observation, ParticleTracker, TrackConfig, TrackPoint
 
 if TYPE_CHECKING:
     from pipeline.modeldir import Localizer
@@ -27,6 +29,8 @@ NS_PER_S = 1_000_000_000
 TRACK_CELL_M = 0.1  # the map's free space for the filter (walls kept: pipeline.tracking.FreeSpace.coarsened)
 ODOMETRY_SOURCES = ("odom", "tf-odom")
 MIN_SIGMA_M, MAX_SIGMA_M = 0.3, 15.0
+GP_SHARE = 1.0  # of the observation: the radio map's posterior (the rest: the single-scan estimate)
+GP_COMPONENTS = 64
 RADIAL_PER_SIGMA = math.sqrt(math.pi / 2)  # mean radial error of a 2-D Gaussian of per-axis std σ
 
 
@@ -41,6 +45,7 @@ class TrackInput:
     odom: np.ndarray | None  # (n, 3) odometry x, y, yaw in its own frame (NaN outside it)
     reference: np.ndarray | None  # (n, 2) true / reference positions (NaN where unknown)
     reference_name: str = ""  # "ground truth" or the pose source
+    observations: list[Observation | None] | None = None  # default: Gaussians around `single`
 
 
 @dataclass
@@ -92,7 +97,60 @@ def observation_sigma(localizer: Localizer) -> float:
     return float(np.clip(float(mean) / RADIAL_PER_SIGMA, MIN_SIGMA_M, MAX_SIGMA_M))
 
 
-def track_inputs(localizer: Localizer, bag_path: str | Path, count: int | None = None) -> TrackInput:
+class ScanObservations:
+    """Per scan, what it says about the position (`pipeline.tracking.Observation`): the model's
+    single-scan estimate as a Gaussian of its held-out error, mixed — when the model has a
+    Gaussian-process radio map — with that map's posterior over its grid (the GP_COMPONENTS most
+    likely grid points): per-AP signal fields, the observation model of robot WiFi localisation
+    (Ferris, Hähnel & Fox 2006), which keeps a second candidate place alive where the point
+    estimate averages two."""
+
+    def __init__(self, localizer: Localizer, sigma_m: float, gp_share: float = GP_SHARE) -> None:
+        self.localizer, self.sigma_m = localizer, sigma_m
+        self.gp = next((p for p in _leaves(localizer.regressor) if isinstance(p, GPPart)), None)
+        self.gp_share = gp_share if self.gp is not None else 0.0
+        self._steps: dict[int, float] = {}
+
+    def __call__(self, row: np.ndarray, single: np.ndarray) -> Observation | None:
+        """`row`: (1, m) RSSI in the model's AP order; `single`: its (2,) estimate (NaN: none)."""
+        if not np.all(np.isfinite(single)):
+            return None
+        point = Observation.point(single, self.sigma_m)
+        if self.gp is None or self.gp_share <= 0:
+            return point
+        radio = self._map_of(row)
+        loglik = radio.loglik(transform(self.gp.spec, row))[0] / radio.temperature
+        top = np.argsort(loglik)[-GP_COMPONENTS:]
+        w = np.exp(loglik[top] - loglik[top].max())
+        gp = Observation(radio.grid[top], w / w.sum(), np.full(len(top), self._step(radio)))
+        return Observation.mix([(1.0 - self.gp_share, point), (self.gp_share, gp)])
+
+    def _map_of(self, row: np.ndarray) -> GPRadioMap:
+        assert self.gp is not None
+        maps = self.gp.maps
+        if len(maps) == 1 or self.gp.places is None:
+            return next(iter(maps.values()))
+        floor, building = self.gp.places.predict_rssi(row)
+        key = place_key(None if floor is None else floor[0], None if building is None else building[0])
+        return maps.get(key, next(iter(maps.values())))
+
+    def _step(self, radio: GPRadioMap) -> float:
+        """The map's grid step (the spacing of its candidate positions)."""
+        if id(radio) not in self._steps:
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(radio.grid).query(radio.grid, k=2)
+            self._steps[id(radio)] = float(max(np.median(d[:, 1]), 0.05))
+        return self._steps[id(radio)]
+
+
+def _leaves(part: Any) -> list[Any]:
+    subs = subparts(part)
+    return [part] if not subs else [leaf for p in subs for leaf in _leaves(p)]
+
+
+def track_inputs(localizer: Localizer, bag_path: str | Path, count: int | None = None,
+                 gp_share: float = GP_SHARE) -> TrackInput:
     """Everything a track of the bag's scans needs, read once (see the module doc)."""
     from pipeline.align import representative_times
     from pipeline.bagread import open_bag, read_ground_truth, read_trajectory, read_wifi
@@ -123,17 +181,21 @@ def track_inputs(localizer: Localizer, bag_path: str | Path, count: int | None =
     groups = {int(k): g for k, g in frame.groupby("scan")} if len(frame) else {}
     single = np.full((n, 2), np.nan)
     heard, known = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    observe = ScanObservations(localizer, observation_sigma(localizer), gp_share)
+    observations: list[Observation | None] = [None] * n
     for i in range(n):
         g = groups.get(i)
         if g is None:
             continue
         obs = dict(zip(g["bssid"], g["rssi_dbm"].astype(float), strict=True))
         heard[i] = len(obs)
-        pred, known[i] = localizer.predict_scan_full(obs)
-        if pred is not None:
-            single[i] = pred.xy[0]
+        row, known[i] = scan_row(localizer.spec, obs)
+        if known[i]:
+            single[i] = localizer.predict_full(row).xy[0]
+            observations[i] = observe(row, single[i])
     return TrackInput((t_ns - t_ns[0]) / NS_PER_S, single, heard, known, _poses_at(odom, t_ns, yaw=True),
-                      _poses_at(truth, t_ns, yaw=False), reference_name if truth is not None else "")
+                      _poses_at(truth, t_ns, yaw=False), reference_name if truth is not None else "",
+                      observations)
 
 
 def _poses_at(traj: Any, t_ns: np.ndarray, *, yaw: bool) -> np.ndarray | None:
@@ -156,7 +218,8 @@ def run_track(inputs: TrackInput, space: FreeSpace, config: TrackConfig, *, use_
         pose = None
         if odom is not None and np.all(np.isfinite(odom[i])):
             pose = (float(odom[i, 0]), float(odom[i, 1]), float(odom[i, 2]))
-        points.append(tracker.step(float(inputs.t_s[i]), inputs.single[i], pose))
+        observation = None if inputs.observations is None else inputs.observations[i]
+        points.append(tracker.step(float(inputs.t_s[i]), inputs.single[i], pose, observation))
     return Track(points, tracker.smoothed() if smooth else None, odom is not None)
 
 

@@ -193,6 +193,31 @@ def validity(
     return inside, no_gap
 
 
+def widest_gaps(trajectory: Trajectory, a_ns: np.ndarray, b_ns: np.ndarray) -> np.ndarray:
+    """Per window [a, b] (inside the trajectory), the widest interval between poses spanning it (s)."""
+    st = trajectory.stamps
+    i_a = np.clip(np.searchsorted(st, a_ns, side="right") - 1, 0, len(st) - 1)
+    i_b = np.clip(np.searchsorted(st, b_ns, side="left"), 0, len(st) - 1)
+    d = np.diff(st)
+    return np.array([d[i:j].max() if j > i else 0 for i, j in zip(i_a, i_b, strict=True)],
+                    dtype=float) / NS_PER_S
+
+
+def pose_gap_hint(trajectory: Trajectory, a_ns: np.ndarray, b_ns: np.ndarray, max_gap_s: float) -> str:
+    """What would keep the scans dropped for a pose gap: `--max-gap` wide enough for most of them,
+    and, for a sparse map-frame pose, the fused source (docs/alignment.md, Pose sources)."""
+    if len(a_ns) == 0 or len(trajectory) < 2:
+        return ""
+    gaps = widest_gaps(trajectory, a_ns, b_ns)
+    need = math.ceil(float(np.percentile(gaps, 95)) * 10) / 10  # keeps 95 % of them
+    hint = (f": {trajectory.source}'s poses are up to {gaps.max():.1f} s apart inside these scans "
+            f"(--max-gap {max_gap_s:g}); --max-gap {need:g} would keep {int((gaps <= need).sum())} of them")
+    if not trajectory.source.startswith("fused") and trajectory.frame != "odom":
+        hint += (", or fuse the sparse pose with dense odometry (/odom or tf odom->base_link, recorded "
+                 "beside it): --pose-source fused")
+    return hint
+
+
 def align(
     scans: WifiScans,
     trajectory: Trajectory,
@@ -222,9 +247,11 @@ def align(
         "pose_gap": int((nonempty & inside & ~no_gap).sum()),
     }
     if not keep.any():
+        gap_hint = pose_gap_hint(trajectory, a[nonempty & inside & ~no_gap], b[nonempty & inside & ~no_gap],
+                                 max_gap_s) if dropped["pose_gap"] else ""
         raise InputError(
             f"no WiFi scan overlaps the trajectory ({len(scans)} scans: "
-            + ", ".join(f"{k} {v}" for k, v in dropped.items() if v) + ")"
+            + ", ".join(f"{k} {v}" for k, v in dropped.items() if v) + ")" + gap_hint
         )
     st = trajectory.stamps
 

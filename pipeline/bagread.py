@@ -26,7 +26,7 @@ import tempfile
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import suppress
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -40,6 +40,7 @@ from rosbags.typesys.base import TypesysError
 
 from pipeline import limits, schema
 from pipeline.errors import BagError
+from pipeline.posefusion import density, fuse, is_odometry_frame
 from pipeline.sqlitelog import WAL, applied_copy, message_count, pending_log
 from pipeline.trajectory import NS_PER_S, Trajectory, compose, invert, yaw_from_quaternion
 
@@ -51,6 +52,8 @@ POSE_TYPES = (schema.ODOMETRY, schema.POSE_STAMPED, schema.POSE_COV_STAMPED)
 # Pose topics of common ROS 2 localisation/SLAM stacks, tried by the "auto" pose source.
 FOREIGN_POSE_TOPICS = ("/amcl_pose", "/pose", "/tracked_pose", "/slam_toolbox/pose")
 BASE_FRAME_CANDIDATES = (schema.BASE_FRAME, "base_footprint")
+FUSED = "fused"
+SLAM_SOURCE = "slam"  # registered by pipeline.slam.tum
 RECOVER_HINT = "after a crash, `wifi-survey recover` may rebuild it"
 HOLD_NOTE_S = 1.0  # mention it when a slower tf edge is held this long beyond its stamps
 
@@ -155,6 +158,7 @@ class Bag:
         self._readers: list[Reader] = []
         self._store: Any = None
         self._private: tempfile.TemporaryDirectory[str] | None = None  # copies with SQLite logs applied
+        self.tf_edges_cache: dict[tuple[str, str], _Edge] | None = None  # read_tf_edges, read once
         self.info = self._open()
 
     # --- opening -------------------------------------------------------------------------
@@ -416,8 +420,8 @@ class WifiScans:
     Per scan (n): `stamp_ns` (header stamp = scan end), `start_ns`, `end_ns`.
     Per observation (k, one BSS heard in one scan): `obs_scan` (scan index), `obs_bss` (index into
     `bssids`, which are in first-heard order), `obs_ssid` (index into `ssids`), `obs_freq` (MHz),
-    `obs_rssi` (dBm), `obs_seen_ns` (when the BSS was heard; the scan end when the scanner gave
-    no time). Observations are grouped by scan, in scan order.
+    `obs_rssi` (dBm), `obs_seen_ns` (when the BSS was heard; the scan window's midpoint when the
+    scanner gave no time). Observations are grouped by scan, in scan order.
     """
 
     stamp_ns: np.ndarray
@@ -451,10 +455,11 @@ class WifiScans:
         """Build from (stamp_ns, start_ns, end_ns, [(bssid, ssid, freq_mhz, rssi_dbm, seen_ns), ...]).
 
         A BSS listed twice in one scan keeps its latest observation; `seen_ns` <= 0 (unknown)
-        becomes the scan end. Impossible values (`pipeline.limits`: a scan stamped before the
-        epoch, an RSSI outside RECORDED_RSSI, a frequency in no WiFi band) are left out and
-        counted in `excluded` ({"scans_stamp", "observations_rssi", "observations_frequency"})
-        and a note.
+        becomes the scan window's midpoint (the dwell's middle: the scan end would move every
+        label by half a window), said once in a note. Impossible values (`pipeline.limits`: a
+        scan stamped before the epoch, an RSSI outside RECORDED_RSSI, a frequency in no WiFi
+        band) are left out and counted in `excluded` ({"scans_stamp", "observations_rssi",
+        "observations_frequency"}) and a note.
         """
         stamp, start, end = [], [], []
         o_scan, o_bss, o_ssid, o_freq, o_rssi, o_seen = [], [], [], [], [], []
@@ -481,7 +486,7 @@ class WifiScans:
                 bssid = bssid.lower()
                 seen = int(seen)
                 if seen <= 0:
-                    seen = int(t1)
+                    seen = int(t0) + (int(t1) - int(t0)) // 2
                     unknown_seen += 1
                 if bssid not in latest or seen >= latest[bssid][3]:
                     latest[bssid] = (ssid, int(freq), float(rssi), seen)
@@ -492,8 +497,8 @@ class WifiScans:
                 o_freq.append(freq)
                 o_rssi.append(rssi)
                 o_seen.append(seen)
-        notes = (f"{unknown_seen} observation(s) without a seen time: used the scan end",) \
-            if unknown_seen else ()
+        notes = (f"{unknown_seen} observation(s) without a seen time: used the midpoint of their scan's "
+                 "window (scan_start…scan_end)",) if unknown_seen else ()
         if any(excluded.values()):
             notes += (excluded_note(excluded),)
         return cls(
@@ -816,7 +821,7 @@ def register_pose_source(name: str, fn: PoseSource, *, auto_rank: int | None = N
 def pose_source_names() -> list[str]:
     """Named sources (plus "auto" and the generic "topic:/name")."""
     _load_pose_source_modules()
-    return ["auto", *_POSE_SOURCES, "topic:<name>"]
+    return ["auto", *_POSE_SOURCES, "topic:<name>", f"{FUSED}:<name>"]
 
 
 def pose_source_help() -> dict[str, str]:
@@ -828,11 +833,20 @@ def pose_source_help() -> dict[str, str]:
 def read_trajectory(bag: Bag, source: str = "auto") -> Trajectory:
     """The trajectory of `base_link` from a named pose source (see `pose_source_names`).
 
-    "auto" tries the registered sources by rank and returns the first available; the error
-    lists why each one was not. Pose samples with impossible values are left out (counted in
+    "auto" ranks the available sources by frame and density (`_auto_trajectory`); its `choice`
+    says which it took and why. Pose samples with impossible values are left out (counted in
     `excluded_poses` and a note; see `without_impossible_poses`).
     """
-    return without_impossible_poses(_pose_source_trajectory(bag, source))
+    if source == "auto":
+        traj, why = _auto_trajectory(bag)
+    else:
+        traj, why = _pose_source_trajectory(bag, source), "as asked (--pose-source)"
+    return replace(without_impossible_poses(traj), choice=describe_choice(traj, why))
+
+
+def describe_choice(traj: Trajectory, why: str) -> str:
+    """One line: the source, its median rate and frame, and why it was taken."""
+    return f"{traj.source} ({density(traj).describe()} in {traj.frame}): {why}"
 
 
 def without_impossible_poses(traj: Trajectory) -> Trajectory:
@@ -852,22 +866,120 @@ def _pose_source_trajectory(bag: Bag, source: str) -> Trajectory:
     _load_pose_source_modules()
     if source.startswith("topic:"):
         return pose_topic(bag, source.split(":", 1)[1])
-    if source != "auto":
-        if source not in _POSE_SOURCES:
-            raise BagError(f"unknown pose source {source!r} (choose from {', '.join(pose_source_names())})")
-        return _POSE_SOURCES[source].fn(bag)
+    if source.startswith(f"{FUSED}:"):
+        return fused_trajectory(bag, pose_topic(bag, source.split(":", 1)[1]))
+    if source not in _POSE_SOURCES:
+        raise BagError(f"unknown pose source {source!r} (choose from {', '.join(pose_source_names())})")
+    return _POSE_SOURCES[source].fn(bag)
+
+
+def _ranked_sources() -> list[tuple[str, PoseSource]]:
+    _load_pose_source_modules()
+    ranked = sorted(((reg.auto_rank, name, reg.fn) for name, reg in _POSE_SOURCES.items()
+                     if reg.auto_rank is not None), key=lambda r: (r[0], r[1]))
+    return [(name, fn) for _, name, fn in ranked]
+
+
+def _auto_trajectory(bag: Bag) -> tuple[Trajectory, str]:
+    """The "auto" pose source and why: ranked by frame first, then density.
+
+    The first available map-frame source by rank (slam, tf-map, survey, the foreign pose topics)
+    is taken when it is dense (`pipeline.posefusion.DENSE_INTERVAL_S`). A sparse one (AMCL at
+    0.5 Hz, an imported sparse trajectory) is fused with the bag's dense odometry; without
+    odometry the next dense map-frame source is taken, else the sparse one itself. With no
+    map-frame source at all: the first odometry source (tf-odom, odom), which drifts.
+    """
     reasons: list[str] = []
-    ranked = sorted(
-        ((reg.auto_rank, name, reg) for name, reg in _POSE_SOURCES.items() if reg.auto_rank is not None),
-        key=lambda r: (r[0], r[1]),
-    )
-    for _, name, reg in ranked:
+    loaded: list[Trajectory] = []
+    for name, fn in _ranked_sources():
         try:
-            return reg.fn(bag)
+            traj = fn(bag)
         except BagError as exc:
             reasons.append(f"{name}: {str(exc).removeprefix(f'bag {bag.path}: ')}")
-    raise BagError(f"bag {bag.path} has no usable pose source ({'; '.join(reasons)}; "
-                   f"topics: {bag.info.topic_list()})")
+            continue
+        first_map = not is_odometry_frame(traj.frame) and all(is_odometry_frame(t.frame) for t in loaded)
+        if first_map and density(traj).dense:
+            skipped = f" ({len(reasons)} higher-ranked unavailable)" if reasons else ""
+            return traj, f"the first map-frame source by rank, dense{skipped}"
+        loaded.append(traj)
+    if not loaded:
+        raise BagError(f"bag {bag.path} has no usable pose source ({'; '.join(reasons)}; "
+                       f"topics: {bag.info.topic_list()})")
+    maps = [t for t in loaded if not is_odometry_frame(t.frame)]
+    odoms = [t for t in loaded if is_odometry_frame(t.frame)]
+    if not maps:
+        return odoms[0], "no map-frame pose in the bag (slam, tf-map, survey, pose topics): odometry only"
+    fix = maps[0]
+    fix_d = density(fix)
+    odom = _densest(odoms)
+    failed = ""
+    if odom is not None and density(odom).interval_s < fix_d.interval_s:
+        try:
+            fused = fuse(odom, fix, f"{FUSED}({fix.source}, {odom.source})")
+        except BagError as exc:
+            failed = f"; fusing it failed: {str(exc).removeprefix(f'bag {bag.path}: ')}"
+        else:
+            return fused, (f"{fix.source} is a sparse {fix.frame} pose ({fix_d.describe()}), fused with the "
+                           f"dense odometry {odom.source} ({density(odom).describe()})")
+    dense = next((t for t in maps[1:] if density(t).dense), None)
+    if dense is not None:
+        return dense, (f"{fix.source} is sparse ({fix_d.describe()}) with no odometry to fuse it "
+                       f"with{failed}; the first dense map-frame source")
+    return fix, (f"the first map-frame source, sparse ({fix_d.describe()}), no denser odometry to fuse it "
+                 f"with{failed}")
+
+
+def _densest(trajectories: list[Trajectory]) -> Trajectory | None:
+    """The first dense one, else the one with the shortest median interval (None for none)."""
+    if not trajectories:
+        return None
+    return next((t for t in trajectories if density(t).dense),
+                min(trajectories, key=lambda t: density(t).interval_s))
+
+
+def dense_odometry(bag: Bag) -> Trajectory:
+    """The bag's odometry for fusion: tf odom->base_link or /odom, the first dense one (else the
+    denser); BagError when it has neither."""
+    found, reasons = [], []
+    for fn in (_tf_odom, _odom):
+        try:
+            found.append(fn(bag))
+        except BagError as exc:
+            reasons.append(str(exc).removeprefix(f"bag {bag.path}: "))
+            continue
+        if density(found[-1]).dense:
+            break
+    odom = _densest(found)
+    if odom is None:
+        raise BagError(f"bag {bag.path}: no odometry to fuse with ({'; '.join(reasons)})")
+    return odom
+
+
+def fused_trajectory(bag: Bag, fixes: Trajectory) -> Trajectory:
+    """`fixes` (sparse poses in a map frame) fused with the bag's dense odometry (`pipeline.posefusion`)."""
+    if is_odometry_frame(fixes.frame):
+        raise BagError(f"bag {bag.path}: {fixes.source} is in {fixes.frame}, not a map frame: nothing to "
+                       "fuse with odometry")
+    odom = dense_odometry(bag)
+    return fuse(odom, fixes, f"{FUSED}({fixes.source}, {odom.source})")
+
+
+def _fused_first_map_pose(bag: Bag) -> Trajectory:
+    """"fused": the first map-frame fix source (slam, pose topics, survey) fused with odometry."""
+    reasons = []
+    for name in (SLAM_SOURCE, *(f"topic:{t}" for t in FOREIGN_POSE_TOPICS), "survey"):
+        if name not in _POSE_SOURCES:
+            continue
+        try:
+            fixes = _POSE_SOURCES[name].fn(bag)
+        except BagError as exc:
+            reasons.append(f"{name}: {str(exc).removeprefix(f'bag {bag.path}: ')}")
+            continue
+        if not is_odometry_frame(fixes.frame):
+            return fused_trajectory(bag, fixes)
+        reasons.append(f"{name}: in {fixes.frame}")
+    raise BagError(f"bag {bag.path}: no map-frame pose to fuse with odometry ({'; '.join(reasons)}; "
+                   f"name one with --pose-source {FUSED}:/TOPIC)")
 
 
 def _pose_of(msgtype: str, msg: Any) -> Any:
@@ -944,8 +1056,15 @@ def _tf_full(bag: Bag, topic: str, msgtype: str) -> Callable[[bytes], list]:
 def read_tf_edges(bag: Bag) -> dict[tuple[str, str], _Edge]:
     """Every (parent, child) transform of /tf and /tf_static (frame names without a leading '/').
 
-    A transform on /tf_static is static: its latest value holds for all times.
+    A transform on /tf_static is static: its latest value holds for all times. Read once per open
+    bag ("auto" may try tf-map and tf-odom).
     """
+    if bag.tf_edges_cache is None:
+        bag.tf_edges_cache = _read_tf_edges(bag)
+    return bag.tf_edges_cache
+
+
+def _read_tf_edges(bag: Bag) -> dict[tuple[str, str], _Edge]:
     chunks: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = defaultdict(list)
     static: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for topic in ("/tf", "/tf_static"):
@@ -1086,6 +1205,10 @@ for _rank, _topic in enumerate(FOREIGN_POSE_TOPICS, start=40):
                          help=f"{_topic} (AMCL / slam_toolbox / cartographer)")
 register_pose_source("tf-odom", _tf_odom, auto_rank=60, help="/tf odom->base_link (odometry only)")
 register_pose_source("odom", _odom, auto_rank=70, help="/odom (nav_msgs/Odometry)")
+register_pose_source(FUSED, _fused_first_map_pose,
+                     help="a sparse map-frame pose (the slam sidecar, AMCL/slam_toolbox topics, "
+                     "/survey/pose) fused with dense odometry; fused:/NAME fuses that topic (e.g. "
+                     "motion capture)")
 register_pose_source("ground_truth", _named_topic(GROUND_TRUTH_TOPIC, "ground_truth"),
                      help="/sim/ground_truth (simulator only; for scoring, never chosen by auto)")
 

@@ -73,6 +73,8 @@ class Trajectory:
         notes: one-line remarks about how it was built (e.g. "no map→odom: odometry only").
         excluded_poses: samples the pose source had that were left out as impossible
             (`pipeline.bagread.without_impossible_poses`).
+        choice: one line saying which pose source was taken and why (`pipeline.bagread`'s
+            "auto" ranking, or "as asked"); empty when built by hand.
     """
 
     stamps: np.ndarray
@@ -83,6 +85,7 @@ class Trajectory:
     source: str
     notes: tuple[str, ...] = field(default=())
     excluded_poses: int = 0
+    choice: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stamps", np.asarray(self.stamps, dtype=np.int64))

@@ -181,8 +181,9 @@ def test_wifi_records_dedupe_and_unknown_seen() -> None:
     ])
     assert scans.bssids == ("aa:00:00:00:00:01", "aa:00:00:00:00:02")
     assert scans.obs_rssi.tolist() == [-50.0, -70.0]  # the later sighting of the duplicate wins
-    assert scans.obs_seen_ns.tolist() == [70, 100]  # unknown seen → scan end
-    assert "without a seen time" in scans.notes[0]
+    assert scans.obs_seen_ns.tolist() == [70, 75]  # unknown seen → the scan window's midpoint
+    assert scans.notes[0] == ("1 observation(s) without a seen time: used the midpoint of their scan's "
+                              "window (scan_start…scan_end)")
 
 
 def _chain_bag(tmp_path: Path, with_map: bool = True, footprint: bool = False) -> Path:

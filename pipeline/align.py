@@ -210,8 +210,8 @@ def pose_gap_hint(trajectory: Trajectory, a_ns: np.ndarray, b_ns: np.ndarray, ma
         return ""
     gaps = widest_gaps(trajectory, a_ns, b_ns)
     need = math.ceil(float(np.percentile(gaps, 95)) * 10) / 10  # keeps 95 % of them
-    hint = (f": {trajectory.source}'s poses are up to {gaps.max():.1f} s apart inside these scans "
-            f"(--max-gap {max_gap_s:g}); --max-gap {need:g} would keep {int((gaps <= need).sum())} of them")
+    hint = (f": {trajectory.source} has poses up to {gaps.max():.1f} s apart inside these scans, wider than "
+            f"--max-gap {max_gap_s:g}; --max-gap {need:g} would keep {int((gaps <= need).sum())} of them")
     if not trajectory.source.startswith("fused") and trajectory.frame != "odom":
         hint += (", or fuse the sparse pose with dense odometry (/odom or tf odom->base_link, recorded "
                  "beside it): --pose-source fused")

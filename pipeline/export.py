@@ -10,7 +10,8 @@ Files written for `-o DIR/NAME.csv` (`sidecar_paths` is the one place that names
   channel, times_seen (rows it was heard in), first_seen/last_seen (epoch s), mean/min/max RSSI
   (dBm).
 * `survey.json` — source bag, durations, area covered (cells of `pipeline.grid` with a sample ×
-  cell area), RP count, RP/m², RP/s, alignment method, pose source, dropped scans, the
+  cell area), RP count, RP/m², RP/s, alignment method, pose source (and `pose_source_choice`: the
+  one line saying which source `auto` took and why), dropped scans, the
   impossible values left out (`excluded_values`, `pipeline.limits`), residuals, and the label
   error against /sim/ground_truth when the bag has it.
 * `NAME.rows.csv` — per row: Timestamp, scan index, t_ns, pose_ns, dt_s, gap_s, n_aps, the RP
@@ -238,6 +239,7 @@ def export_aligned(
         "representative_time": SCAN_TIME_RULES[aligned.scan_time],
         "max_gap_s": aligned.max_gap_s,
         "pose_source": aligned.trajectory.source,
+        "pose_source_choice": aligned.trajectory.choice,
         "pose_frame": aligned.trajectory.frame,
         "scans_total": len(s),
         "scans_dropped": dict(aligned.dropped),

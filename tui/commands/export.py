@@ -2,7 +2,9 @@
 
 Each WiFi scan becomes one reference point: its position comes from the pose source (default
 auto: the refined trajectory of `wifi-survey slam` if stored with the bag, else tf
-map→odom→base_link, /survey/pose, AMCL/slam_toolbox/cartographer pose topics, odometry) aligned
+map→odom→base_link, /survey/pose, AMCL/slam_toolbox/cartographer pose topics — a sparse one
+(AMCL at 0.5 Hz) fused with the dense odometry beside it — else odometry; one line says which
+and why) aligned
 by --method (interp: pose interpolated at the scan's median seen time;
 nearest: nearest pose stamp; dtw: the paper's dynamic time warping). docs/alignment.md compares
 them. When the survey recorded the floor (`drive --floor`, the TUI's `f`), each row's floor and
@@ -28,8 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=METHODS, default="interp", help="time alignment (default: interp)")
     p.add_argument("--pose-source", default="auto",
                    help="where poses come from: auto (default), a named source (docs/pipeline.md lists "
-                   "them; an unknown name is refused with the list), or topic:/NAME (any "
-                   "Odometry/PoseStamped/PoseWithCovarianceStamped topic)")
+                   "them; an unknown name is refused with the list), topic:/NAME (any "
+                   "Odometry/PoseStamped/PoseWithCovarianceStamped topic), or fused:/NAME (that topic's "
+                   "sparse map-frame poses fused with the bag's odometry)")
     rules = "; ".join(f"{k}: {v}" for k, v in SCAN_TIME_RULES.items())
     p.add_argument("--scan-time", choices=SCAN_TIME_RULES, default=DEFAULT_SCAN_TIME,
                    help=f"the one time of a scan — {rules} (default: {DEFAULT_SCAN_TIME})")
@@ -65,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     rate = f"{s['rp_per_m2']:.1f} RP/m²" if s["rp_per_m2"] else "- RP/m²"
     print(f"{result.paths['csv']}: {s['rp_count']} reference points × {s['aps']} APs "
           f"({args.method}, poses from {s['pose_source']} in {s['pose_frame']}; dropped: {dropped})")
+    print(f"  pose source: {sanitize_for_terminal(s['pose_source_choice'])}")
     print(f"  area covered {s['area_covered_m2']:.2f} m², {rate}, "
           f"{(s['rp_per_s'] or 0):.2f} RP/s over {s['duration_s']:.1f} s")
     dt = s["residual_dt_s"]

@@ -199,7 +199,7 @@ def test_slam_import_of_a_sparse_pose_then_plain_export_fuses_it(
     amcl, _, _, _ = rb.synthetic_robot_bag(tmp_path / "amcl", duration_s=20.0, with_tf=False,
                                           with_odom_topic=False, truth=False)
     assert main(["slam", str(bag), "--import-bag", str(amcl), "--import-source", "topic:/amcl_pose"]) == 0
-    capsys.readouterr()
+    assert "bag:amcl:topic:/amcl_pose is sparse (0.5" in capsys.readouterr().out
     assert main(["export", str(bag), "-o", str(tmp_path / "fp.csv"), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["pose_source"] == "fused(bag:amcl:topic:/amcl_pose, tf-odom)" and s["pose_frame"] == "map"

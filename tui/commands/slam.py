@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         traj = _imported(args)
         grid = _map_at_poses(bag_dir, traj, args.scan_topic)
         summary["source"] = traj.source
+        summary["hints"] = _sparse_note(traj)  # not "notes": those are stored as the trajectory's notes
     else:
         params = SlamParams.offline() if args.quality == "full" else SlamParams()
         progress = _progress if sys.stderr.isatty() and not args.json else None
@@ -168,6 +169,17 @@ def _imported(args: argparse.Namespace) -> Trajectory:
         f"bag:{Path(args.import_bag).name}:{traj.source}",
         traj.notes,
     )
+
+
+def _sparse_note(traj: Trajectory) -> list[str]:
+    """A sparse imported trajectory (AMCL at 0.5 Hz) is not used alone: say what export does with it."""
+    from pipeline.posefusion import density
+
+    d = density(traj)
+    if d.dense:
+        return []
+    return [f"{traj.source} is sparse ({d.describe()}): `export` (pose source auto) fuses it with this bag's "
+            "dense odometry, the map->odom correction interpolated between its poses"]
 
 
 def _check_overlap(info: BagInfo, traj: Trajectory) -> None:
@@ -265,6 +277,8 @@ def _print(summary: dict[str, Any]) -> None:
             print(f"  note: {note}")
     else:
         print(f"slam: stored {summary['source']}")
+        for hint in summary.get("hints", []):
+            print(f"  note: {hint}")
     for name, e in summary.get("ate", {}).items():
         print(
             f"  ATE {name:12s} RMSE {e['rmse']:.3f} m  mean {e['mean']:.3f}  max {e['max']:.3f} m  "

@@ -864,10 +864,12 @@ def without_impossible_poses(traj: Trajectory) -> Trajectory:
 
 def _pose_source_trajectory(bag: Bag, source: str) -> Trajectory:
     _load_pose_source_modules()
-    if source.startswith("topic:"):
-        return pose_topic(bag, source.split(":", 1)[1])
-    if source.startswith(f"{FUSED}:"):
-        return fused_trajectory(bag, pose_topic(bag, source.split(":", 1)[1]))
+    kind, sep, topic = source.partition(":")
+    if kind in ("topic", FUSED) and sep:
+        if not topic:
+            raise BagError(f"pose source {source!r} names no topic (e.g. {kind}:/amcl_pose)")
+        traj = pose_topic(bag, topic)
+        return traj if kind == "topic" else fused_trajectory(bag, traj)
     if source not in _POSE_SOURCES:
         raise BagError(f"unknown pose source {source!r} (choose from {', '.join(pose_source_names())})")
     return _POSE_SOURCES[source].fn(bag)

@@ -129,11 +129,17 @@ RobotBag = tuple[Path, bf.Survey, Trajectory, Trajectory]  # bag, survey (truth,
 
 
 def synthetic_robot_bag(path: Path, *, duration_s: float = 60.0, storage: str = "sqlite3", seed: int = 4,
-                        fixes: bool = True, truth: bool = True, **kwargs: Any) -> RobotBag:
-    """A bagfactory survey written as a robot would record it; returns (bag, survey, odom, fixes)."""
+                        fixes: bool = True, truth: bool = True, fix_shift_s: float = 0.0,
+                        **kwargs: Any) -> RobotBag:
+    """A bagfactory survey written as a robot would record it; returns (bag, survey, odom, fixes).
+
+    `fix_shift_s` moves the fixes' stamps (another survey's poses, or another clock)."""
     survey = bf.make_survey(duration_s, seed=seed)
     odom = drifting_odometry(survey.truth, seed=seed)
     amcl = amcl_fixes(survey.truth, seed=seed + 1)
+    if fix_shift_s:
+        amcl = Trajectory(amcl.stamps + round(fix_shift_s * NS_PER_S), amcl.x, amcl.y, amcl.yaw, amcl.frame,
+                          amcl.source)
     store = schema.typestore()
     wifi = [(end, store.serialize_cdr(bf.wifi_scan(end, start, bss), schema.WIFI_SCAN))
             for end, start, _end, bss in survey.scans]

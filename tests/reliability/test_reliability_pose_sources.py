@@ -9,8 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import schema
-from tests.pipeline import bagfactory as bf
 from tests.pipeline import robotbag as rb
 from tui.cli import main
 
@@ -20,13 +18,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("pose_sources")
     amcl = rb.synthetic_robot_bag(d / "amcl", duration_s=16.0)[0]
     alone = rb.synthetic_robot_bag(d / "alone", duration_s=16.0, with_tf=False, with_odom_topic=False)[0]
-    survey = bf.make_survey(16.0, seed=5)
-    fixes = rb.amcl_fixes(survey.truth)
-    late = type(fixes)(fixes.stamps + 3600 * 10**9, fixes.x, fixes.y, fixes.yaw, "map", "amcl")
-    store = schema.typestore()
-    wifi = [(end, store.serialize_cdr(bf.wifi_scan(end, start, bss), schema.WIFI_SCAN))
-            for end, start, _e, bss in survey.scans]
-    shifted = rb.write_robot_bag(d / "shifted", wifi, rb.drifting_odometry(survey.truth), late)
+    shifted = rb.synthetic_robot_bag(d / "shifted", duration_s=16.0, fix_shift_s=3600.0)[0]
     return {"amcl": amcl, "alone": alone, "shifted": shifted}
 
 

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import json
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -27,48 +29,30 @@ from benchmarks.reliability.campaign import Case, Run, Workspace, run_cli
 _lock = threading.Lock()
 
 
-def _robot_bag(ws: Workspace, name: str, **kwargs: object) -> Path:
-    """A 40 s real-robot-style bag (made once per name)."""
-    from tests.pipeline import robotbag as rb
-
+def _once(ws: Workspace, name: str, make: Callable[[Path], object]) -> Path:
+    """A valid input made once (cases share it), under pose_sources/valid/."""
     with _lock:
         path = ws.path(f"pose_sources/valid/{name}")
         if not path.exists():
-            rb.synthetic_robot_bag(path, duration_s=40.0, **kwargs)  # type: ignore[arg-type]
+            make(path)
     return path
 
 
-def _shifted_amcl_bag(ws: Workspace) -> Path:
-    """AMCL fixes an hour after the odometry (another survey's, or another clock)."""
-    from pipeline import schema
-    from tests.pipeline import bagfactory as bf
+def _robot_bag(ws: Workspace, name: str, **kwargs: Any) -> Path:
+    """A 40 s real-robot-style bag (`tests/pipeline/robotbag.py`)."""
     from tests.pipeline import robotbag as rb
 
-    with _lock:
-        path = ws.path("pose_sources/valid/shifted")
-        if not path.exists():
-            survey = bf.make_survey(30.0, seed=5)
-            odom = rb.drifting_odometry(survey.truth)
-            fixes = rb.amcl_fixes(survey.truth)
-            late = type(fixes)(fixes.stamps + 3600 * 10**9, fixes.x, fixes.y, fixes.yaw, "map", "amcl")
-            store = schema.typestore()
-            wifi = [(end, store.serialize_cdr(bf.wifi_scan(end, start, bss), schema.WIFI_SCAN))
-                    for end, start, _e, bss in survey.scans]
-            rb.write_robot_bag(path, wifi, odom, late)
-    return path
+    return _once(ws, name, lambda p: rb.synthetic_robot_bag(p, **{"duration_s": 40.0, **kwargs}))
 
 
-def _no_seen_bag(ws: Workspace) -> Path:
+def _no_seen(path: Path) -> None:
+    """A survey bag whose BSS entries carry no seen time (0)."""
     from tests.pipeline import bagfactory as bf
 
-    with _lock:
-        path = ws.path("pose_sources/valid/noseen")
-        if not path.exists():
-            survey = bf.make_survey(10.0, seed=3)
-            survey.scans = [(end, start, e, [(b, s, f, r, 0) for b, s, f, r, _ in bss])
-                            for end, start, e, bss in survey.scans]
-            bf.write_bag(path, survey)
-    return path
+    survey = bf.make_survey(10.0, seed=3)
+    survey.scans = [(end, start, e, [(b, s, f, r, 0) for b, s, f, r, _ in bss])
+                    for end, start, e, bss in survey.scans]
+    bf.write_bag(path, survey)
 
 
 def _fused_export(csv: Path, source: str = "fused(topic:/amcl_pose, tf-odom)") -> object:
@@ -142,7 +126,8 @@ def cases(ws: Workspace) -> list[Case]:
     survey_only = _robot_bag(ws, "survey_for_slam", fixes=False)
     amcl_other = _robot_bag(ws, "amcl_for_slam", with_tf=False, with_odom_topic=False, truth=False)
     survey_copy = ws.copy(survey_only, "pose_sources/slam_target")
-    shifted, noseen = _shifted_amcl_bag(ws), _no_seen_bag(ws)
+    shifted = _robot_bag(ws, "shifted", duration_s=30.0, fix_shift_s=3600.0)
+    noseen = _once(ws, "noseen", _no_seen)
 
     def exp(name: str, bag: Path, *opts: str, expect: str = "error", check: object = None) -> Case:
         out = d / name / "fp.csv"

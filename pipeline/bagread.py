@@ -841,7 +841,8 @@ def read_trajectory(bag: Bag, source: str = "auto") -> Trajectory:
         traj, why = _auto_trajectory(bag)
     else:
         traj, why = _pose_source_trajectory(bag, source), "as asked (--pose-source)"
-    return replace(without_impossible_poses(traj), choice=describe_choice(traj, why))
+    traj = without_impossible_poses(traj)
+    return replace(traj, choice=describe_choice(traj, why))
 
 
 def describe_choice(traj: Trajectory, why: str) -> str:
@@ -869,10 +870,19 @@ def _pose_source_trajectory(bag: Bag, source: str) -> Trajectory:
         if not topic:
             raise BagError(f"pose source {source!r} names no topic (e.g. {kind}:/amcl_pose)")
         traj = pose_topic(bag, topic)
-        return traj if kind == "topic" else fused_trajectory(bag, traj)
+        return traj if kind == "topic" else fused_trajectory(bag, without_impossible_poses(traj))
     if source not in _POSE_SOURCES:
         raise BagError(f"unknown pose source {source!r} (choose from {', '.join(pose_source_names())})")
     return _POSE_SOURCES[source].fn(bag)
+
+
+def _reason(bag: Bag, name: str, exc: BagError) -> str:
+    return f"{name}: {str(exc).removeprefix(f'bag {bag.path}: ')}"
+
+
+def _load(bag: Bag, fn: PoseSource) -> Trajectory:
+    """A source's trajectory as fusion and ranking use it: impossible samples left out first."""
+    return without_impossible_poses(fn(bag))
 
 
 def _ranked_sources() -> list[tuple[str, PoseSource]]:
@@ -895,9 +905,9 @@ def _auto_trajectory(bag: Bag) -> tuple[Trajectory, str]:
     loaded: list[Trajectory] = []
     for name, fn in _ranked_sources():
         try:
-            traj = fn(bag)
+            traj = _load(bag, fn)
         except BagError as exc:
-            reasons.append(f"{name}: {str(exc).removeprefix(f'bag {bag.path}: ')}")
+            reasons.append(_reason(bag, name, exc))
             continue
         first_map = not is_odometry_frame(traj.frame) and all(is_odometry_frame(t.frame) for t in loaded)
         if first_map and density(traj).dense:
@@ -917,9 +927,9 @@ def _auto_trajectory(bag: Bag) -> tuple[Trajectory, str]:
     failed = ""
     if odom is not None and density(odom).interval_s < fix_d.interval_s:
         try:
-            fused = fuse(odom, fix, f"{FUSED}({fix.source}, {odom.source})")
+            fused = fuse(_without_frame_notes(odom), fix)
         except BagError as exc:
-            failed = f"; fusing it failed: {str(exc).removeprefix(f'bag {bag.path}: ')}"
+            failed = "; fusing it failed: " + _reason(bag, FUSED, exc).removeprefix(f"{FUSED}: ")
         else:
             return fused, (f"{fix.source} is a sparse {fix.frame} pose ({fix_d.describe()}), fused with the "
                            f"dense odometry {odom.source} ({density(odom).describe()})")
@@ -943,11 +953,11 @@ def dense_odometry(bag: Bag) -> Trajectory:
     """The bag's odometry for fusion: tf odom->base_link or /odom, the first dense one (else the
     denser); BagError when it has neither."""
     found, reasons = [], []
-    for fn in (_tf_odom, _odom):
+    for name, fn in (("tf-odom", _tf_odom), ("odom", _odom)):
         try:
-            found.append(fn(bag))
+            found.append(_load(bag, fn))
         except BagError as exc:
-            reasons.append(str(exc).removeprefix(f"bag {bag.path}: "))
+            reasons.append(_reason(bag, name, exc))
             continue
         if density(found[-1]).dense:
             break
@@ -962,8 +972,12 @@ def fused_trajectory(bag: Bag, fixes: Trajectory) -> Trajectory:
     if is_odometry_frame(fixes.frame):
         raise BagError(f"bag {bag.path}: {fixes.source} is in {fixes.frame}, not a map frame: nothing to "
                        "fuse with odometry")
-    odom = dense_odometry(bag)
-    return fuse(odom, fixes, f"{FUSED}({fixes.source}, {odom.source})")
+    return fuse(_without_frame_notes(dense_odometry(bag)), fixes)
+
+
+def _without_frame_notes(odometry: Trajectory) -> Trajectory:
+    """Odometry without `tf_trajectory`'s "poses are odometry only" notes, untrue once fused."""
+    return replace(odometry, notes=tuple(n for n in odometry.notes if not n.startswith(_ODOMETRY_ONLY_NOTES)))
 
 
 def _fused_first_map_pose(bag: Bag) -> Trajectory:
@@ -973,9 +987,9 @@ def _fused_first_map_pose(bag: Bag) -> Trajectory:
         if name not in _POSE_SOURCES:
             continue
         try:
-            fixes = _POSE_SOURCES[name].fn(bag)
+            fixes = _load(bag, _POSE_SOURCES[name].fn)
         except BagError as exc:
-            reasons.append(f"{name}: {str(exc).removeprefix(f'bag {bag.path}: ')}")
+            reasons.append(_reason(bag, name, exc))
             continue
         if not is_odometry_frame(fixes.frame):
             return fused_trajectory(bag, fixes)
@@ -1153,6 +1167,10 @@ def compose_tf_chain(
                 notes.append(f"{parent}->{child} held {held:.1f} s beyond its stamps")
         pose = compose(pose, step if forward else invert(step))
     return Trajectory(t, pose[0], pose[1], pose[2], root, source, tuple(notes))
+
+
+# How tf_trajectory's "odometry only" notes begin (dropped once the odometry is fused into map).
+_ODOMETRY_ONLY_NOTES = (f"no {schema.MAP_FRAME}->", "odometry only (frame ")
 
 
 def tf_trajectory(bag: Bag, roots: tuple[str, ...] = (schema.MAP_FRAME, schema.ODOM_FRAME)) -> Trajectory:

@@ -109,6 +109,6 @@ def fuse(odometry: Trajectory, fixes: Trajectory, source: str | None = None) -> 
     if left_out:
         notes.append(f"{left_out} odometry pose(s) before the first or after the last fix left out "
                      "(never extrapolated)")
-    # The odometry's own notes ("poses are odometry only") no longer hold for the result.
     return Trajectory(t, x, y, yaw, fixes.frame, source or f"fused({fixes.source}, {odometry.source})",
-                      (*notes, *fixes.notes))
+                      (*notes, *fixes.notes, *odometry.notes),
+                      excluded_poses=fixes.excluded_poses + odometry.excluded_poses)

@@ -235,3 +235,21 @@ def test_scans_without_seen_times_are_labelled_at_their_midpoint(
     n_obs = sum(len(bss) for *_, bss in survey.scans)
     assert out.count("without a seen time") == 1
     assert f"{n_obs} observation(s) without a seen time: used the midpoint of their scan's window" in out
+
+
+def test_impossible_odometry_samples_are_left_out_before_fusing(tmp_path: Path) -> None:
+    survey = bf.make_survey(12.0, seed=6)
+    odom = rb.drifting_odometry(survey.truth)
+    x = odom.x.copy()
+    x[100] = np.nan  # one garbage sample: interpolating across it would poison the corrections
+    bad = Trajectory(odom.stamps, x, odom.y, odom.yaw, "odom", "odom")
+    store = schema.typestore()
+    wifi = [(end, store.serialize_cdr(bf.wifi_scan(end, start, bss), schema.WIFI_SCAN))
+            for end, start, _e, bss in survey.scans]
+    bag = rb.write_robot_bag(tmp_path / "b", wifi, bad, rb.amcl_fixes(survey.truth), truth=survey.truth)
+    with open_bag(bag) as b:
+        traj = read_trajectory(b)
+    assert traj.source == "fused(topic:/amcl_pose, tf-odom)" and traj.excluded_poses == 1
+    assert np.isfinite(traj.x).all() and odom.stamps[100] not in traj.stamps
+    assert any(n.startswith("excluded as impossible") for n in traj.notes)
+    assert not any("odometry only" in n for n in traj.notes)  # untrue once fused into map

@@ -23,7 +23,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.mark.parametrize(("bag", "source", "text"), [
-    ("alone", "fused", "no odometry to fuse with (/tf has no chain odom->...->base_link"),  # 5
+    ("alone", "fused", "no odometry to fuse with (tf-odom: /tf has no chain odom->...->base_link"),  # 5
     ("amcl", "fused:/odom", "topic:/odom is in odom, not a map frame: nothing to fuse with odometry"),  # 6
     ("amcl", "fused:/nope", "no /nope"),  # 7
     ("amcl", "fused:/wifi/scan", "/wifi/scan is wifi_survey_msgs/msg/WifiScan, not a pose type"),  # 8

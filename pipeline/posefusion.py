@@ -60,8 +60,10 @@ def density(traj: Trajectory) -> Density:
 
 
 def is_odometry_frame(frame: str) -> bool:
-    """Whether poses in `frame` are odometry (drifting, continuous) rather than a fixed map frame."""
-    return frame.lstrip("/") in ODOMETRY_FRAMES
+    """Whether poses in `frame` are odometry (drifting, continuous) rather than a fixed map frame:
+    `odom` (REP-105) and its usual variants (`odom_combined` of robot_pose_ekf, `wheel_odom`)."""
+    f = frame.lstrip("/")
+    return f in ODOMETRY_FRAMES or f.startswith("odom_") or f.endswith("_odom")
 
 
 def corrections(odometry: Trajectory, fixes: Trajectory) -> Trajectory:

@@ -72,7 +72,8 @@ def test_density_and_frames() -> None:
     sparse = density(_line(6, 0.5))
     assert not sparse.dense and sparse.describe() == "0.5 Hz" and sparse.interval_s == pytest.approx(2.0)
     assert density(_line(6, 1 / DENSE_INTERVAL_S)).dense and not density(_line(6, 3.9)).dense
-    assert is_odometry_frame("odom") and is_odometry_frame("/odom") and not is_odometry_frame("map")
+    assert all(is_odometry_frame(f) for f in ("odom", "/odom", "odom_combined", "wheel_odom"))
+    assert not any(is_odometry_frame(f) for f in ("map", "world", "mocap", "odometer"))
 
 
 # --- a real-robot-style bag ------------------------------------------------------------------------

@@ -119,10 +119,12 @@ class FreeSpace:
         return float(len(self._cells)) * self.spec.cell**2
 
     def _index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ix = np.floor((xy[..., 0] - self.spec.x0) / self.spec.cell).astype(np.int64)
-        iy = np.floor((xy[..., 1] - self.spec.y0) / self.spec.cell).astype(np.int64)
-        inside = (ix >= 0) & (ix < self.spec.nx) & (iy >= 0) & (iy < self.spec.ny)
-        return np.clip(ix, 0, self.spec.nx - 1), np.clip(iy, 0, self.spec.ny - 1), inside
+        fx = (xy[..., 0] - self.spec.x0) / self.spec.cell
+        fy = (xy[..., 1] - self.spec.y0) / self.spec.cell
+        inside = (fx >= 0) & (fx < self.spec.nx) & (fy >= 0) & (fy < self.spec.ny)
+        ix = np.where(inside, fx, 0).astype(np.int64)  # truncation = floor for the inside ones
+        iy = np.where(inside, fy, 0).astype(np.int64)
+        return ix, iy, inside
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(…,) bool: the positions lie in free cells."""
@@ -181,7 +183,7 @@ class Observation:
 
     def density(self, xy: np.ndarray) -> np.ndarray:
         """(n,) mixture density at (n, 2) positions."""
-        d2 = np.sum((xy[:, None, :] - self.centres[None, :, :]) ** 2, axis=2)
+        d2 = _squared_distances(xy, self.centres)
         var = self.sigmas**2
         return np.exp(-0.5 * d2 / var) @ (self.weights / (2 * math.pi * var))
 
@@ -368,7 +370,7 @@ class ParticleTracker:
             trans = self._transition(cur, nxt)  # (m_t, m_t+1)
             w_cur = np.full(len(cur.particles), 1.0 / len(cur.particles))  # resampled: equal weights
             denom = w_cur @ trans
-            ratio = np.divide(w_next, denom, out=np.zeros_like(w_next), where=denom > 0)
+            ratio = np.divide(w_next, denom, out=np.zeros_like(w_next), where=denom > 1e-200)
             w = w_cur * (trans @ ratio)
             w = w / w.sum() if w.sum() > 0 else w_cur
             out[t] = self._in_free_space(w @ cur.particles, cur.particles)
@@ -386,9 +388,16 @@ class ParticleTracker:
         else:
             mean = cur.particles
             sigma = min(cfg.walk_mps * math.sqrt(max(nxt.dt, 1e-3)), cfg.max_speed_mps * max(nxt.dt, 1e-3))
-        sigma = max(sigma, 0.5 * self.space.spec.cell)
-        d2 = np.sum((mean[:, None, :] - nxt.particles[None, :, :]) ** 2, axis=2)
-        return np.exp(-0.5 * d2 / sigma**2)
+        # a kernel no narrower than the particles' own spacing (Silverman's rule in 2-D: spread ×
+        # m^(-1/6)), or a few hundred particles leave most successors with no likely predecessor
+        spacing = float(np.sqrt(cur.particles.var(axis=0).mean())) * len(cur.particles) ** (-1 / 6)
+        sigma = max(sigma, spacing, 0.5 * self.space.spec.cell)
+        return np.exp(-0.5 * _squared_distances(mean, nxt.particles) / sigma**2)
+
+
+def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) squared distances between 2-D points (by the product, not (n, m, 2) arrays)."""
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
 
 
 def _increment(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:

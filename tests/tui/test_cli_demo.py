@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from pipeline.fingerprints import read_csv
@@ -97,3 +98,33 @@ def test_demo_bags_are_stamped_at_the_wall_time(demo_dir) -> None:
     assert visit >= survey + 30 * 10**9  # the second visit comes after the survey
     first_row = read_csv(demo_dir / "survey.csv")
     assert abs(float(first_row.timestamp[0]) - survey / 1e9) < 40 and survey / 1e9 < time.time()
+
+
+def test_locate_track_on_demo_bag(demo_dir, tmp_path, capsys) -> None:
+    model, bag = demo_dir / "models" / "wknn_block", demo_dir / "visit2" / "bag"  # another visit
+    capsys.readouterr()
+    png = tmp_path / "track.png"
+    assert main(["locate", str(model), "--bag", str(bag), "--track", "--json", "--png", str(png),
+                 "--particles", "500"]) == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.splitlines()]
+    scans, summary = lines[:-1], lines[-1]["summary"]
+    assert len(scans) >= 15 and [e["scan"] for e in scans] == list(range(len(scans)))
+    assert all(e["track_x"] is not None and e["smoothed_x"] is not None and e["track_spread_m"] >= 0
+               for e in scans)
+    assert all(e["true_x"] is not None and e["track_error_m"] is not None for e in scans)
+    errors = summary["errors"]
+    assert summary["odometry"] is True and errors["reference"] == "ground truth"
+    assert errors["scans"] == len(scans)
+    mean = {k: errors[k]["mean_m"] for k in ("single_scan", "tracked", "smoothed")}
+    assert mean["single_scan"] == pytest.approx(np.mean([e["error_m"] for e in scans]), abs=1e-3)
+    assert mean["tracked"] == pytest.approx(np.mean([e["track_error_m"] for e in scans]), abs=1e-3)
+    assert mean["smoothed"] == pytest.approx(np.mean([e["smoothed_error_m"] for e in scans]), abs=1e-3)
+    assert summary["in_wall"] == {"tracked": 0, "smoothed": 0}
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert main(["locate", str(model), "--bag", str(bag), "--track", "--no-odometry", "--count", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "track: random walk (no odometry)" in out and "errors vs ground truth over 8 scans" in out
+    assert main(["locate", str(model), "--bag", str(bag), "--track", "--particles", "3"]) == 2
+    assert "--particles must be in [10, 1000000]" in capsys.readouterr().err
+    assert main(["locate", str(demo_dir / "models" / "dnn_block"), "--bag", str(bag), "--track"]) == 2
+    assert "tracking without a map needs a model that stores" in capsys.readouterr().err

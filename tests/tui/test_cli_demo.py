@@ -128,3 +128,15 @@ def test_locate_track_on_demo_bag(demo_dir, tmp_path, capsys) -> None:
     assert "--particles must be in [10, 1000000]" in capsys.readouterr().err
     assert main(["locate", str(demo_dir / "models" / "dnn_block"), "--bag", str(bag), "--track"]) == 2
     assert "tracking without a map needs a model that stores" in capsys.readouterr().err
+
+
+def test_locate_live_track_in_simulator(demo_dir, capsys) -> None:
+    capsys.readouterr()
+    model = demo_dir / "models" / "wknn_block"
+    argv = ["locate", str(model), "--live", "--track", "--count", "6", "--json", "--particles", "300"]
+    assert main(argv) == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 6 and all(e["track_x"] is not None and e["track_error_m"] is not None for e in lines)
+    assert lines[-1]["track_spread_m"] < lines[0]["track_spread_m"] + 1.0
+    assert main(["locate", str(model), "--live", "--track", "--count", "3", "--particles", "300"]) == 0
+    assert "; tracked: mean" in capsys.readouterr().out

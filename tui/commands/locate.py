@@ -136,7 +136,7 @@ def _emit(e: Estimate, as_json: bool) -> None:
     if as_json:
         print_json(asdict(e), lines=True)
     else:
-        print(format_estimate(e), flush=True)
+        print(format_tracked(e) if isinstance(e, TrackedEstimate) else format_estimate(e), flush=True)
 
 
 def _summary(estimates: list[Estimate], as_json: bool) -> None:
@@ -149,6 +149,10 @@ def _summary(estimates: list[Estimate], as_json: bool) -> None:
     line = f"{len(estimates)} scans, {len(located)} located"
     if errs:
         line += f"; error vs true pose: mean {np.mean(errs):.2f} m, median {np.median(errs):.2f} m"
+    tracked = [e.track_error_m for e in estimates
+               if isinstance(e, TrackedEstimate) and e.track_error_m is not None]
+    if tracked:
+        line += f"; tracked: mean {np.mean(tracked):.2f} m, median {np.median(tracked):.2f} m"
     print(line)
 
 
@@ -271,8 +275,38 @@ def track_summary(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+class LiveTracker:
+    """`--live --track`: the filter stepped on every scan as it comes, with the robot's pose
+    (the simulator's survey session) as odometry, else a random walk."""
+
+    def __init__(self, localizer: Localizer, args: argparse.Namespace) -> None:
+        from pipeline.tracking import ParticleTracker
+        from pipeline.trackrun import ScanObservations, free_space, observation_sigma
+
+        self.localizer, self.use_odometry = localizer, not args.no_odometry
+        config = _track_config(localizer, args.particles)
+        self.tracker = ParticleTracker(free_space(localizer, args.map), config)
+        self.observe = ScanObservations(localizer, observation_sigma(localizer))
+
+    def __call__(self, e: Estimate, observations: dict[str, float], odom: Any) -> TrackedEstimate:
+        import numpy as np
+
+        from pipeline.features import scan_row
+
+        single = np.array([np.nan, np.nan]) if e.x is None else np.array([e.x, e.y])
+        row, _ = scan_row(self.localizer.spec, observations)
+        pose = None if odom is None or not self.use_odometry else (odom.x, odom.y, odom.yaw)
+        point = self.tracker.step(e.t_s, single, pose, self.observe(row, single))
+        out = TrackedEstimate(**asdict(e))
+        out.track_x, out.track_y = float(point.xy[0]), float(point.xy[1])
+        out.track_spread_m = round(point.spread_m, 3)
+        if e.true_x is not None:
+            out.track_error_m = float(np.hypot(point.xy[0] - e.true_x, point.xy[1] - e.true_y))
+        return out
+
+
 def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, timeout_s: float,
-                as_json: bool) -> list[Estimate]:
+                as_json: bool, track: LiveTracker | None = None) -> list[Estimate]:
     """Scan with the configured scanner; in the simulator drive the autopilot while scanning.
 
     On a real robot only the WiFi scanner is opened (the base and the lidar stay untouched, so
@@ -323,6 +357,8 @@ def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, t
             for b in scan.bss:
                 obs[b.bssid] = max(float(b.rssi_dbm), obs.get(b.bssid, -1e9))
             e = estimate(localizer, len(out), (scan.end_ns - t0) / NS_PER_S, obs, truth)
+            if track is not None:
+                e = track(e, obs, None if session is None else session.stats().pose)
             _emit(e, as_json)
             out.append(e)
     finally:
@@ -363,10 +399,7 @@ def run(args: argparse.Namespace) -> int:
     if args.track and args.bag:
         tracked, report = track_bag(localizer, args)
         for e in tracked:
-            if args.json:
-                print_json(asdict(e), lines=True)
-            else:
-                print(format_tracked(e), flush=True)
+            _emit(e, args.json)
         if args.json:
             print_json({"summary": report}, lines=True)
         else:
@@ -381,6 +414,8 @@ def run(args: argparse.Namespace) -> int:
         if config.uses_simulator:
             seed = config.sim.seed + 1 if args.seed is None else args.seed
             config = replace_section(config, "sim", seed=seed)
-        estimates = locate_live(localizer, config, args.count or 10, args.realtime, args.timeout, args.json)
+        track = LiveTracker(localizer, args) if args.track else None
+        estimates = locate_live(localizer, config, args.count or 10, args.realtime, args.timeout, args.json,
+                                track)
     _summary(estimates, args.json)
     return 0

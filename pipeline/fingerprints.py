@@ -11,6 +11,7 @@ import csv
 import hashlib
 import io
 import itertools
+import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +120,9 @@ def read_frame(path: str | Path, nrows: int | None = None) -> tuple[pd.DataFrame
         raise InputError(f"no such file: {path}")
     if path.is_dir():
         raise InputError(f"expected a CSV file, got a directory: {path}")
+    if zipfile.is_zipfile(path):  # pandas reads a one-file ZIP silently and fails on several
+        raise InputError(f"{path}: a ZIP archive, not a CSV (`wifi-survey import {path} -o CSV` reads "
+                         "the fingerprint datasets it holds)")
     try:
         frame = pd.read_csv(path, nrows=nrows)
         header = pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False)
@@ -158,8 +162,12 @@ def read_csv(path: str | Path) -> FingerprintTable:
     frame, raw_header = read_frame(path)
     missing = [c for c in POSITION_COLUMNS if c not in frame.columns]
     if missing:
+        from pipeline.datasets import looks_public
+
         need = "Timestamp,X_Pos,Y_Pos,<BSSIDs>"
-        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (need {need})")
+        hint = (f"; it looks like a public dataset: convert it with `wifi-survey import {path} -o CSV`"
+                if looks_public(raw_header) else "")
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (need {need}){hint}")
     ap_cols = [c for c in frame.columns if c not in POSITION_COLUMNS]
     if not ap_cols:
         raise InputError(f"{path}: no AP columns after Timestamp,X_Pos,Y_Pos")

@@ -85,9 +85,9 @@ LIMITS: tuple[Limit, ...] = (RSSI, RECORDED_RSSI, FREQUENCY, TIMESTAMP, COORDINA
 
 # AP column names: a BSSID (aa:bb:cc:dd:ee:ff, any case; `pipeline.export.hash_bssid`'s hashed
 # names have this form too) or a public dataset's AP name kept by `wifi-survey import` (SURIMI:
-# "0", "1", …; UJIIndoorLoc: "WAP001", …).
-_AP_NAME = re.compile(r"(?:[0-9a-f]{2}:){5}[0-9a-f]{2}|\d{1,6}|WAP\d{1,6}", re.IGNORECASE)
-AP_NAME_RULE = "a BSSID aa:bb:cc:dd:ee:ff, or a public dataset's AP number (0, 1, …) or WAPnnn"
+# "0", "1", …; UJIIndoorLoc: "WAP001", …; SODIndoorLoc: "MAC1", …).
+_AP_NAME = re.compile(r"(?:[0-9a-f]{2}:){5}[0-9a-f]{2}|\d{1,6}|WAP\d{1,6}|MAC\d{1,6}", re.IGNORECASE)
+AP_NAME_RULE = "a BSSID aa:bb:cc:dd:ee:ff, or a public dataset's AP number (0, 1, …), WAPnnn or MACnnn"
 
 
 def is_ap_name(name: str) -> bool:

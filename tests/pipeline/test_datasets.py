@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.datasets import ap_columns_of, read_public_csv, shared_ap_columns
+from pipeline.datasets import read_public, read_public_csv
 from pipeline.errors import InputError
 from pipeline.fingerprints import read_csv, write_csv
 from tests.shared_data import FINGERPRINTS
@@ -64,11 +64,10 @@ def test_uji_style_columns_timestamp_and_shared_columns(tmp_path: Path) -> None:
     assert t.extras["floor"].tolist() == [2, 2] and t.extras["building"].tolist() == ["1", "1"]
     assert t.extras["spaceid"].tolist() == [106, 106]  # the other metadata as read
     assert np.array_equal(t.rssi, [[-70, np.nan, -85], [np.nan, -60, np.nan]], equal_nan=True)
-    cols = shared_ap_columns(train, test)
-    assert cols == ["WAP001", "WAP002", "WAP003", "WAP004"]
-    u = read_public_csv(test, ap_columns=cols)
-    assert np.array_equal(u.rssi, [[np.nan, -50, np.nan, -77]], equal_nan=True)
-    assert ap_columns_of(pd.read_csv(test)) == ["WAP002", "WAP004"]
+    pair = read_public([train, test])
+    assert [p.table.bssids for p in pair] == [["WAP001", "WAP002", "WAP003", "WAP004"]] * 2
+    assert np.array_equal(pair[1].table.rssi, [[np.nan, -50, np.nan, -77]], equal_nan=True)
+    assert pair[1].layout.aps == ["WAP002", "WAP004"]
 
 
 def test_bad_inputs_are_one_line(tmp_path: Path) -> None:

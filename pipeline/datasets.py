@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,21 +119,20 @@ class PublicImport:
 def _resolve_roles(path: Path, columns: list[str], mapping: ColumnMap) -> dict[str, str]:
     by_upper = {c.upper(): c for c in columns}
     roles: dict[str, str] = {}
-    for role, names in ROLE_NAMES.items():
+    for role in ROLE_NAMES:  # the named columns first: a usual name never takes one of them
         wanted = mapping.named(role)
-        if wanted is not None:
-            if wanted.strip().upper() not in by_upper:
-                raise InputError(f"{path}: no column {wanted!r} ({ROLE_OPTIONS[role]}); "
-                                 f"has {_some(columns)}")
-            roles[role] = by_upper[wanted.strip().upper()]
+        if wanted is None:
             continue
-        found = next((by_upper[n] for n in names if n in by_upper), None)
-        if found is not None:
-            roles[role] = found
-    taken = list(roles.values())
-    for role in roles:
-        if taken.count(roles[role]) > 1:
-            raise InputError(f"{path}: column {roles[role]!r} is named for two roles")
+        if wanted.strip().upper() not in by_upper:
+            raise InputError(f"{path}: no column {wanted!r} ({ROLE_OPTIONS[role]}); has {_some(columns)}")
+        column = by_upper[wanted.strip().upper()]
+        if column in roles.values():
+            raise InputError(f"{path}: column {column!r} is named for two roles")
+        roles[role] = column
+    for role, names in ROLE_NAMES.items():
+        free = [by_upper[n] for n in names if n in by_upper and by_upper[n] not in roles.values()]
+        if role not in roles and free:
+            roles[role] = free[0]
     missing = [names[0] for role, names in ROLE_NAMES.items() if role in ("x", "y") and role not in roles]
     if missing:
         raise InputError(
@@ -327,19 +327,21 @@ def extract_member(path: Path, member: str, into: Path) -> Path:
     Raises:
         InputError: no such member, or one larger than `MAX_MEMBER_BYTES`.
     """
-    with zipfile.ZipFile(path) as archive:
-        try:
+    holds = archive_csvs(path)
+    if member not in holds:
+        raise InputError(f"{path} has no member {member!r} (it holds: {', '.join(holds)})")
+    target = into / Path(member).name
+    try:
+        with zipfile.ZipFile(path) as archive:
             info = archive.getinfo(member)
-        except KeyError:
-            raise InputError(f"{path} has no member {member!r} (it holds: {', '.join(archive_csvs(path))})") \
-                from None
-        if info.file_size > MAX_MEMBER_BYTES:
-            raise InputError(f"{path}:{member} unpacks to {info.file_size} bytes (more than "
-                             f"{MAX_MEMBER_BYTES} bytes: no fingerprint dataset is this large)")
-        target = into / Path(member).name
-        with archive.open(info) as src, open(target, "wb") as dst:
-            while chunk := src.read(1 << 20):
-                dst.write(chunk)
+            if info.file_size > MAX_MEMBER_BYTES:
+                raise InputError(f"{path}:{member} unpacks to {info.file_size} bytes (more than "
+                                 f"{MAX_MEMBER_BYTES} bytes: no fingerprint dataset is this large)")
+            with archive.open(info) as src, open(target, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    dst.write(chunk)
+    except (zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError) as exc:  # damaged; odd method
+        raise InputError(f"{path}:{member} cannot be unpacked ({exc})") from None
     return target
 
 

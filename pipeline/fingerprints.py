@@ -126,7 +126,8 @@ def read_frame(path: str | Path, nrows: int | None = None) -> tuple[pd.DataFrame
     try:
         frame = pd.read_csv(path, nrows=nrows)
         header = pd.read_csv(path, header=None, nrows=1, dtype=str, keep_default_na=False)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError,
+            zipfile.BadZipFile) as exc:  # pandas unzips a name ending .zip: a damaged one is this
         raise InputError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
     names = [str(c) for c in header.iloc[0].tolist()]
     if not isinstance(frame.index, pd.RangeIndex):  # pandas' answer to rows longer than the header:

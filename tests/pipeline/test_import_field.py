@@ -211,3 +211,12 @@ def test_dsi2_imports_byte_for_byte_as_before(tmp_path: Path) -> None:
 @pytest.mark.parametrize("name", ["DSI1", "LIB1", "TUT5"])
 def test_the_other_shared_sets_import_byte_for_byte_as_before(tmp_path: Path, name: str) -> None:
     assert _import_digests(tmp_path, name) == BEFORE[name]
+
+
+def test_a_truncated_zip_is_one_line(tmp_path: Path, capsys) -> None:
+    whole = _zip(tmp_path / "whole.zip", {"Train.csv": SOD * 50}).read_bytes()
+    cut = tmp_path / "cut.zip"
+    cut.write_bytes(whole[: len(whole) // 2])
+    for argv in (["import", str(cut), "-o", str(tmp_path / "x.csv")],
+                 ["train", str(cut), "-o", str(tmp_path / "m")]):
+        assert one_line(argv, capsys).endswith(f"{cut}: not a readable CSV (File is not a zip file)")

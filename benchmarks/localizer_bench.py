@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import itertools
 import json
@@ -47,7 +48,7 @@ from pipeline.fingerprints import FingerprintTable, write_csv
 from pipeline.floors import places_of
 from pipeline.knn import KNNRegressor, weighted_mean
 from pipeline.splits import group_labels, grouped_folds
-from pipeline.train import TrainConfig, train_localizer
+from pipeline.train import TrainConfig, hygiene_spec, train_localizer
 from tui.cli import main as cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,28 +60,43 @@ K_MAX = 30
 SIM_SPLITS = 5
 
 
-def tuned_wknn(table: FingerprintTable, seed: int = 0) -> tuple[TrainConfig, float]:
-    """The issue's baseline: E/M distances × 4 representations × k × weighting, by grouped 5-fold CV."""
-    base = fit_spec(table, norm="none")
-    rssi, _ = match_columns(base, table)
+def tuned_wknn(table: FingerprintTable, seed: int = 0,
+               hygiene: TrainConfig | None = None) -> tuple[TrainConfig, float]:
+    """The issue's baseline: E/M distances × 4 representations × k × weighting, by grouped 5-fold CV.
+
+    `hygiene`: None = one feature spec from every training row (the issue's table); else the
+    config's AP hygiene fit on each fold's training rows only (benchmarks/ap_hygiene_bench.py).
+    """
     places = places_of(table)
     keys = places.keys(len(table)) if places.known else None
     folds = grouped_folds(group_labels("block", table.xy, place_keys=keys), 5, seed)
     xy = np.asarray(table.xy, float)
+    if hygiene is None:
+        base = fit_spec(table, norm="none")
+        rssi, _ = match_columns(base, table)
+        inputs = [(base, rssi[tr], rssi[va]) for tr, va in folds]
+    else:
+        inputs = []
+        for tr, va in folds:
+            rows, held = table.subset(tr), table.subset(va)
+            spec = hygiene_spec(rows, hygiene)
+            inputs.append((spec, match_columns(spec, rows)[0], match_columns(spec, held)[0]))
     best: tuple[float, TrainConfig] | None = None
     for norm, metric in itertools.product(
         ("none", "scale", "powed", "exponential"), ("euclidean", "manhattan")
     ):
-        feats = transform(with_norm(base, norm, rssi), rssi)
         pred = np.zeros((K_MAX, 2, len(xy), 2))
-        for tr, va in folds:
-            idx, dist = KNNRegressor(k=K_MAX, metric=metric).fit(feats[tr], xy[tr]).neighbours(feats[va])
+        for (tr, va), (base, r_tr, r_va) in zip(folds, inputs, strict=True):
+            spec = with_norm(base, norm, r_tr)  # (these four norms learn nothing from the rows)
+            knn = KNNRegressor(k=K_MAX, metric=metric).fit(transform(spec, r_tr), xy[tr])
+            idx, dist = knn.neighbours(transform(spec, r_va))
             for k in range(1, K_MAX + 1):
                 for w in (0, 1):
                     pred[k - 1, w, va] = weighted_mean(xy[tr][idx[:, :k]], dist[:, :k], bool(w))
         err = np.hypot(pred[..., 0] - xy[:, 0], pred[..., 1] - xy[:, 1]).mean(axis=-1)
         k, w = np.unravel_index(int(np.argmin(err)), err.shape)
-        cfg = TrainConfig(model="wknn" if w else "knn", norm=norm, metric=metric, k=int(k) + 1)
+        cfg = dataclasses.replace(hygiene or TrainConfig(), model="wknn" if w else "knn", norm=norm,
+                                  metric=metric, k=int(k) + 1)
         if best is None or err[k, w] < best[0]:
             best = (float(err[k, w]), cfg)
     assert best is not None

@@ -76,6 +76,15 @@ class TrainConfig:
     folds: int = 5  # auto: grouped cross-validation folds
     cv_split: str = "block"  # auto: what the folds keep together (block | location | session)
     block_m: float = DEFAULT_BLOCK_M  # auto: block edge of the folds and of the DNN's validation
+    # AP hygiene (pipeline.features.fit_spec; docs/models.md "AP hygiene": off, as the numbers say)
+    min_ap_rows: int = 1  # drop APs heard in fewer training rows than this
+    drop_local_bssids: bool = False  # drop locally administered BSSIDs (hotspots, virtual APs)
+    group_radios: bool = False  # one feature per radio: its BSSIDs' strongest reading
+
+    @property
+    def hygiene(self) -> bool:
+        """Whether any AP hygiene option is on."""
+        return self.min_ap_rows > 1 or self.drop_local_bssids or self.group_radios
 
     def validate(self) -> None:
         """Raises InputError on a setting that cannot work."""
@@ -102,6 +111,8 @@ class TrainConfig:
             (math.isfinite(self.block_m) and self.block_m > 0,
              f"block size must be positive, got {self.block_m}"),
             (self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
+            (1 <= self.min_ap_rows <= 1_000_000,
+             f"minimum AP rows (--min-ap-rows) must be in [1, 1000000], got {self.min_ap_rows}"),
             (all(1 <= h <= MAX_HIDDEN for h in self.hidden) and len(self.hidden) > 0,
              f"hidden layer sizes must be in [1, {MAX_HIDDEN}], got {self.hidden}"),
             (0 <= self.seed <= 2**32 - 1, f"seed must be in [0, {2**32 - 1}], got {self.seed}"),

@@ -340,6 +340,46 @@ def train_localizer(
     config.validate()
     if len(table) < 2:
         raise InputError(f"need at least 2 reference points to train, got {len(table)}")
+    return with_hygiene(table, config, lambda rows: _fit_localizer(
+        rows, config, val_kind=val_kind, block_m=block_m, on_epoch_end=on_epoch_end, cancel=cancel,
+        progress=progress))
+
+
+def with_hygiene(table: FingerprintTable, config: TrainConfig,
+                 fit: Callable[[FingerprintTable], Localizer]) -> Localizer:
+    """`fit(table)`, after the config's AP hygiene (`fit_spec`'s min_rows, drop_local, group_radios).
+
+    With hygiene on, the model is fit on the table in the hygiene's feature columns and its spec
+    keeps their member BSSIDs, so every later table or scan is mapped the same way."""
+    if not config.hygiene:
+        return fit(table)
+    hygiene = hygiene_spec(table, config)
+    rssi, _ = match_columns(hygiene, table)
+    loc = fit(FingerprintTable(table.timestamp, table.xy, list(hygiene.bssids), rssi, table.extras))
+    members = dict(zip(hygiene.bssids, hygiene.member_names(), strict=True))
+    loc.spec = dataclasses.replace(loc.spec, members=tuple(members[b] for b in loc.spec.bssids))
+    loc.meta["dataset_hash"] = table.content_hash()
+    loc.meta["ap_hygiene"] = {"ap_columns": len(table.bssids), "features": hygiene.n_inputs,
+                              "grouped_bssids": sum(len(m) for m in hygiene.member_names() if len(m) > 1)}
+    return loc
+
+
+def hygiene_spec(table: FingerprintTable, config: TrainConfig) -> FeatureSpec:
+    """The features `config`'s AP hygiene leaves of `table` (raw dBm, no normalisation)."""
+    return fit_spec(table, fill_value=config.fill_value, norm="none", min_rows=config.min_ap_rows,
+                    drop_local=config.drop_local_bssids, group_radios=config.group_radios)
+
+
+def _fit_localizer(
+    table: FingerprintTable,
+    config: TrainConfig,
+    *,
+    val_kind: str,
+    block_m: float,
+    on_epoch_end: EpochCallback | None,
+    cancel: threading.Event | None,
+    progress: Progress | None,
+) -> Localizer:
     if config.model == "auto":
         from pipeline.auto import train_auto
 

@@ -26,7 +26,7 @@ from pipeline.evaluate import Experiment, holdout_experiment
 from pipeline.fingerprints import FingerprintTable
 from pipeline.modeldir import Localizer
 from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OneGroupError
-from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
+from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer, with_hygiene
 
 REFIT_MAX_ROWS = 8000
 
@@ -105,9 +105,8 @@ def run_training(
         if progress is not None:
             progress(f"refitting on all {len(table)} rows", seeds / (seeds + 1))
         if SELECTION_META in loc.meta:  # the same candidate on all rows, no second selection
-            final = fit_selected(
-                loc.meta[SELECTION_META], table, config, on_epoch_end=on_epoch_end, cancel=cancel
-            )
+            final = with_hygiene(table, config, lambda rows: fit_selected(
+                loc.meta[SELECTION_META], rows, config, on_epoch_end=on_epoch_end, cancel=cancel))
         else:
             final = train_localizer(
                 table,

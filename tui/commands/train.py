@@ -124,6 +124,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--fill", type=float, default=PAPER_FILL_DBM, help="dBm for unheard APs (default: -100)")
     p.add_argument("-k", "--k", type=int, default=d.k, help=f"neighbours for knn/wknn ({d.k})")
+    hygiene = p.add_argument_group("AP hygiene (docs/models.md: off by default, as the measurements say)")
+    hygiene.add_argument("--min-ap-rows", type=int, default=d.min_ap_rows,
+                         help="drop APs heard in fewer training rows than this (default: 1)")
+    hygiene.add_argument("--drop-local-bssids", action="store_true",
+                         help="drop locally administered BSSIDs (phone hotspots, virtual APs)")
+    hygiene.add_argument("--group-radios", action="store_true",
+                         help="one feature per radio: the strongest reading of its BSSIDs")
     p.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
     p.add_argument("--json", action="store_true", help="print the result as JSON (no progress bar)")
     p.set_defaults(run=run)
@@ -149,6 +156,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         ap_dropout=args.ap_dropout,
         folds=args.folds,
         block_m=args.block_size,
+        min_ap_rows=args.min_ap_rows,
+        drop_local_bssids=args.drop_local_bssids,
+        group_radios=args.group_radios,
     )
     cfg.validate()
     return cfg

@@ -138,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         if args.test:
             sources.append(Path(args.test))
         if len(sources) != len(outputs):
-            raise InputError(f"{src} holds one CSV; --test-output needs --test FILE")
+            raise InputError("--test-output needs --test FILE (or a .zip holding a train/test pair, "
+                             "without --member)")
         try:
             imported = read_public(sources, columns=mapping, not_detected=args.not_detected)
         except InputError as exc:  # name the archive's member, not the temporary copy

@@ -15,7 +15,8 @@ what the MAC options are for: 11 campus/lab radios with two SSIDs each (consecut
 …:c1), three phone hotspots with locally administered addresses, and two test APs in the room
 whose hand-set addresses (02:1a:11:f0:00:01 and …:02) are both locally administered and adjacent.
 
-    .venv/bin/python -m benchmarks.ap_hygiene_bench [--sets DSI1,DSI2,LIB1,TUT5,sim] [--keep DIR]
+    .venv/bin/python -m benchmarks.ap_hygiene_bench [--sets DSI1,DSI2,LIB1,TUT5,sim] [--cv-seeds 1]
+        [--keep DIR]
 
 Prints one table: features used, CV mean error and its ratio to the set's baseline, test mean error.
 """
@@ -28,6 +29,8 @@ import io
 import shutil
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from benchmarks.localizer_bench import tuned_wknn
 from pipeline.dataset import read_dataset
@@ -79,14 +82,19 @@ def sim_pair(work: Path) -> tuple[FingerprintTable, FingerprintTable]:
     return tables[0], tables[1]
 
 
-def measure(name: str, train: FingerprintTable, test: FingerprintTable) -> list[dict[str, object]]:
+def measure(name: str, train: FingerprintTable, test: FingerprintTable,
+            cv_seeds: int = 1) -> list[dict[str, object]]:
+    """One row per option. With `cv_seeds` > 1 the tuning is repeated with other fold shuffles: the
+    CV error is their mean (± their standard deviation), the test file is scored with seed 0's."""
     rows: list[dict[str, object]] = []
     mac_names = any(":" in b for b in train.bssids)
     for label, hygiene in options(mac_names):
-        cfg, cv = tuned_wknn(train, hygiene=hygiene)
+        tuned = [tuned_wknn(train, seed, hygiene=hygiene) for seed in range(cv_seeds)]
+        cfg, cvs = tuned[0][0], np.array([cv for _, cv in tuned])
         test_mean = evaluate(train_localizer(train, cfg), test).metrics.mean
         rows.append({"set": name, "option": label, "features": hygiene_spec(train, hygiene).n_inputs,
-                     "config": f"{cfg.model} k={cfg.k} {cfg.norm}/{cfg.metric}", "cv": cv, "test": test_mean})
+                     "config": f"{cfg.model} k={cfg.k} {cfg.norm}/{cfg.metric}", "cv": float(cvs.mean()),
+                     "cv_std": float(cvs.std(ddof=1)) if len(cvs) > 1 else 0.0, "test": test_mean})
     base = rows[0]["cv"]
     for r in rows:
         r["ratio"] = float(r["cv"]) / float(base)
@@ -94,26 +102,27 @@ def measure(name: str, train: FingerprintTable, test: FingerprintTable) -> list[
 
 
 def print_table(rows: list[dict[str, object]]) -> None:
-    print(f"{'set':5s} {'option':22s} {'features':>8s} {'CV mean m':>10s} {'vs base':>8s} "
-          f"{'test mean m':>12s}  tuned WKNN")
+    print(f"{'set':5s} {'option':22s} {'features':>8s} {'CV mean m':>10s} {'± seeds':>8s} {'vs base':>8s} "
+          f"{'test mean m':>12s}  tuned WKNN (fold seed 0)")
     for r in rows:
-        print(f"{r['set']:5s} {r['option']:22s} {r['features']:8d} {r['cv']:10.3f} {r['ratio']:8.3f} "
-              f"{r['test']:12.3f}  {r['config']}")
+        print(f"{r['set']:5s} {r['option']:22s} {r['features']:8d} {r['cv']:10.3f} {r['cv_std']:8.3f} "
+              f"{r['ratio']:8.3f} {r['test']:12.3f}  {r['config']}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sets", default=",".join([*PUBLIC, "sim"]))
     ap.add_argument("--keep", help="work folder to keep (and reuse: the simulated surveys are made once)")
+    ap.add_argument("--cv-seeds", type=int, default=1, help="fold shuffles the CV error is averaged over")
     args = ap.parse_args()
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="ap-hygiene-"))
     rows: list[dict[str, object]] = []
     try:
         for name in args.sets.split(","):
             if name == "sim":
-                rows += measure(name, *sim_pair(work))
+                rows += measure(name, *sim_pair(work), cv_seeds=args.cv_seeds)
             elif (DATA / name / "Train.csv").is_file():
-                rows += measure(name, *public_pair(name, work))
+                rows += measure(name, *public_pair(name, work), cv_seeds=args.cv_seeds)
             else:
                 print(f"{name}: not in {DATA}, skipped")
     finally:

@@ -11,8 +11,9 @@ never used to choose anything.
 Sets: the public DSI1, DSI2, LIB1, TUT5 (`wifi-survey import` of ../shared/data/fingerprints;
 numeric AP names, so the two MAC-based options do not apply to them) and the simulator's office
 (train: a 320 s survey, seed 1; test: another 320 s survey, seed 2). The office world already has
-what the MAC options are for: 11 campus/lab radios with two SSIDs each (consecutive BSSIDs …:c0 and
-…:c1), three phone hotspots with locally administered addresses, and two test APs in the room
+what the MAC options are for: 13 campus/lab radios with two SSIDs each (consecutive BSSIDs …:c0 and
+…:c1; the 10 on 2.4 GHz are heard), three phone hotspots with locally administered addresses, and
+two test APs in the room
 whose hand-set addresses (02:1a:11:f0:00:01 and …:02) are both locally administered and adjacent.
 
     .venv/bin/python -m benchmarks.ap_hygiene_bench [--sets DSI1,DSI2,LIB1,TUT5,sim] [--cv-seeds 1]

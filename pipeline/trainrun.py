@@ -96,7 +96,7 @@ def run_training(
         report["candidates"] = sel["candidates"]
         if sel.get("places"):
             report["place_vote"] = sel["places"]
-    for key in ("epochs_run", "best_epoch", "stop_reason", "train_seconds"):
+    for key in ("ap_hygiene", "epochs_run", "best_epoch", "stop_reason", "train_seconds"):
         if key in loc.meta:
             report[key] = loc.meta[key]
     if len(experiments) > 1:

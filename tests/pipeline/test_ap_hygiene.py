@@ -89,6 +89,8 @@ def test_hygiene_goes_through_train_model_json_evaluate_and_locate(tmp_path: Pat
     model = tmp_path / "m"
     assert main(["train", str(train_csv), "-o", str(model), "--model", "wknn", "--test-fraction", "0",
                  "--min-ap-rows", "2", "--drop-local-bssids", "--group-radios"]) == 0
+    printed = capsys.readouterr().out
+    assert "  AP hygiene: 6 AP columns → 2 features (2 BSSIDs merged into radios)\n" in printed
     data = json.loads((model / "model.json").read_text())
     assert data["features"]["bssids"] == [RADIO[0], OTHER]
     assert data["features"]["members"] == [RADIO, [OTHER]]

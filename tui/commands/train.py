@@ -223,6 +223,10 @@ def candidate_lines(report: dict[str, Any], limit: int = CANDIDATE_LINES) -> lis
 def print_report(report: dict[str, Any], out: Any = None) -> None:
     out = out if out is not None else sys.stdout
     print(f"{report['model']} model → {report['model_dir']} ({split_line(report['split'])})", file=out)
+    if "ap_hygiene" in report:
+        h = report["ap_hygiene"]
+        print(f"  AP hygiene: {h['ap_columns']} AP columns → {h['features']} features "
+              f"({h['grouped_bssids']} BSSIDs merged into radios)", file=out)
     if "chosen" in report:
         print(f"  chosen: {report['chosen']}", file=out)
     for line in candidate_lines(report):

@@ -126,8 +126,9 @@ def main() -> None:
                   f"tracked {row['walk_tracked']:.3f} / odometry {row['odom_tracked']:.3f}")
     rows = []
     for name, (duration, seed) in VISITS.items():
+        bag = _visit(work, duration, seed)
         t0 = time.process_time()
-        inputs = track_inputs(localizer, _visit(work, duration, seed))
+        inputs = track_inputs(localizer, bag)
         observe_ms = 1000 * (time.process_time() - t0) / len(inputs.t_s)
         row = _row(name, inputs, space, config)
         row["observe_ms"] = observe_ms

@@ -119,7 +119,7 @@ def label_error(bag: bagread.Bag, traj: Trajectory, truth: Trajectory) -> dict:
 
 
 def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, loop_closure: bool,
-                 quality: str = "full") -> dict:
+                 quality: str = "full", bag: Path | None = None, loop_only: bool = False) -> dict:
     """ATE and label error per pose source over one simulated survey.
 
     One run with the live lidar estimator: its /odom is the odometry-only estimate of the very
@@ -130,13 +130,14 @@ def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, l
     from robot.runner import headless_survey
 
     config = replace_section(Config(), "sim", seed=seed, **({"world": world} if world else {}))
-    out = workdir / "survey_lidar"
+    out = bag or workdir / "survey_lidar"
     c0 = time.perf_counter()
-    headless_survey(replace_section(config, "lidar", pose_estimator="lidar"), duration, out)
+    if bag is None:
+        headless_survey(replace_section(config, "lidar", pose_estimator="lidar"), duration, out)
     sim_s = time.perf_counter() - c0
     params = SlamParams.offline() if quality == "full" else SlamParams()
-    refined = {f"offline ({quality})": run_slam(out, params)}
-    if loop_closure:
+    refined = {} if loop_only else {f"offline ({quality})": run_slam(out, params)}
+    if loop_closure or loop_only:
         refined[f"offline ({quality}) + loop closure"] = run_slam(out, params, loop_closure=True)
     rows: dict[str, dict] = {}
     with bagread.open_bag(out) as bag:
@@ -148,7 +149,8 @@ def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, l
             rows[name] = {"ate": ate(res.trajectory, truth).as_dict(),
                           "labels": label_error(bag, res.trajectory, truth),
                           "slam_wall_s": round(res.seconds, 1), "loop_closures": res.loop_closures,
-                          "degraded_scans": res.degraded, "statuses": dict(res.statuses)}
+                          "degraded_scans": res.degraded, "statuses": dict(res.statuses),
+                          "notes": res.notes}
     return {"duration_s": duration, "seed": seed, "world": world or "office (packaged)",
             "sim_wall_s": round(sim_s, 1), "path_m": round(truth.path_length_m(), 1), "sources": rows}
 
@@ -163,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loop-closure", action="store_true", help="--survey: also offline with loop closure")
     ap.add_argument("--keep", help="--survey: keep the bags in this directory")
     ap.add_argument("--quality", choices=("full", "live"), default="full", help="--survey: offline settings")
+    ap.add_argument("--bag", type=Path, help="--survey: re-use this survey bag (one kept by --keep)")
+    ap.add_argument("--loop-only", action="store_true",
+                    help="--survey: only the offline run with loop closure")
     args = ap.parse_args(argv)
     out: dict = {"matcher": bench_matcher(args.scans, args.beams, args.seed)}
     m = out["matcher"]
@@ -178,21 +183,22 @@ def main(argv: list[str] | None = None) -> int:
             work = Path(args.keep)
             work.mkdir(parents=True, exist_ok=True)
             out["survey"] = bench_survey(args.survey, args.seed, args.world, work, args.loop_closure,
-                                         args.quality)
+                                         args.quality, args.bag, args.loop_only)
         else:
             with tempfile.TemporaryDirectory() as tmp:
                 out["survey"] = bench_survey(args.survey, args.seed, args.world, Path(tmp), args.loop_closure,
-                                             args.quality)
+                                             args.quality, args.bag, args.loop_only)
         print(f"\nsurvey {args.survey:.0f} s, seed {args.seed}:")
         print(
             f"  {'pose source':24s} {'ATE RMSE':>9s} {'ATE max':>8s} {'yaw RMSE':>9s} "
-            f"{'label mean':>11s} {'label p95':>10s} {'label max':>10s}"
+            f"{'label mean':>11s} {'label p95':>10s} {'label max':>10s} {'loops':>6s} {'SLAM s':>7s}"
         )
         for name, r in out["survey"]["sources"].items():
             a, lab = r["ate"], r["labels"]
             print(
                 f"  {name:24s} {a['rmse']:8.3f}m {a['max']:7.3f}m {a['yaw_rmse_deg']:8.2f}° "
-                f"{lab['mean']:10.3f}m {lab['p95']:9.3f}m {lab['max']:9.3f}m"
+                f"{lab['mean']:10.3f}m {lab['p95']:9.3f}m {lab['max']:9.3f}m "
+                f"{r.get('loop_closures', ''):>6} {r.get('slam_wall_s', ''):>7}"
             )
     print(json.dumps(out, indent=2))
     return 0

@@ -129,6 +129,7 @@ class GlobalParams:
     rival_distance: float = 0.5
     rival_angle: float = math.radians(20.0)
     iterations: int = 20
+    degenerate_ratio: float = 0.1  # of the score curvature's eigenvalues (as the front end)
     dive: int = 24  # candidates per level dived greedily to a leaf (an early exact score)
 
 
@@ -142,6 +143,7 @@ class Localization:
         ambiguity: rival score / best score (0: no rival; near 1: indistinguishable).
         rival: (3,) the rival's refined pose, or None.
         found: the best pose scores at least `min_score`.
+        degenerate: the score landscape at `pose` is flat along one direction (a corridor).
         ambiguous: found, but a rival scores at least `ambiguity_ratio` of it.
         status: one line for the operator.
         nodes: candidates scored (search effort); headings: headings searched; seconds: wall time.
@@ -154,6 +156,7 @@ class Localization:
     found: bool
     ambiguous: bool
     status: str
+    degenerate: bool
     nodes: int
     headings: int
     seconds: float
@@ -224,17 +227,16 @@ class GlobalMatcher:
                 angles[ang_idx],
             ]
         )
-        order = np.argsort(-raw, kind="stable")
-        best = refine(self.field, fine_pts, poses[order[0]], p.iterations)
+        poses = poses[np.argsort(-raw, kind="stable")]
+        best = refine(self.field, fine_pts, poses[0], p.iterations, p.degenerate_ratio)
         rival = None
-        far = _far_from(poses[order], poses[order[0]], p.rival_distance, p.rival_angle)
+        far = _far_from(poses, poses[0], p.rival_distance, p.rival_angle)
         if far.any():
-            rival = refine(self.field, fine_pts, poses[order][np.argmax(far)], p.iterations)
-            if rival.score > best.score and _far_from(rival.pose[None], best.pose, p.rival_distance,
-                                                      p.rival_angle)[0]:
-                best, rival = rival, best
-            elif not _far_from(rival.pose[None], best.pose, p.rival_distance, p.rival_angle)[0]:
+            rival = refine(self.field, fine_pts, poses[np.argmax(far)], p.iterations, p.degenerate_ratio)
+            if not _far_from(rival.pose[None], best.pose, p.rival_distance, p.rival_angle)[0]:
                 rival = None  # refined onto the same place: no rival after all
+            elif rival.score > best.score:
+                best, rival = rival, best
         score = best.score
         ambiguity = (rival.score / score) if (rival is not None and score > 0) else 0.0
         found = score >= p.min_score
@@ -253,7 +255,7 @@ class GlobalMatcher:
             status = f"ok: ({x:.2f}, {y:.2f}, {math.degrees(th):.1f}°) score {score:.2f}"
         return Localization(
             best.pose, score, float(ambiguity), None if rival is None else rival.pose, found, ambiguous,
-            status, nodes, len(angles), time.perf_counter() - t0,
+            status, best.degenerate_axis is not None, nodes, len(angles), time.perf_counter() - t0,
         )
 
     # ------------------------------------------------------------------ search
@@ -393,7 +395,7 @@ class GlobalMatcher:
         return np.column_stack([np.repeat(cells, n_angles), np.tile(ang, len(cells))])
 
     def _failed(self, status: str, nodes: int, headings: int, t0: float) -> Localization:
-        return Localization(np.full(3, np.nan), 0.0, 0.0, None, False, False, status, nodes, headings,
+        return Localization(np.full(3, np.nan), 0.0, 0.0, None, False, False, status, False, nodes, headings,
                             time.perf_counter() - t0)
 
 

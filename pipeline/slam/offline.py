@@ -25,7 +25,7 @@ from pipeline import bagread, schema
 from pipeline.errors import BagError
 from pipeline.slam.frontend import ScanMatchingSlam, ScanResult, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
-from pipeline.slam.posegraph import Node, optimise_with_loops
+from pipeline.slam.posegraph import Node, optimise_with_loop_stats
 from pipeline.slam.scan import ScanPoints, deskew, scan_points, voxel_filter
 from pipeline.slam.se2 import compose, interpolate, relative
 from pipeline.trajectory import NS_PER_S, Trajectory
@@ -192,8 +192,13 @@ def run_slam(
     closures = 0
     grid = slam.grid
     if loop_closure and len(nodes) > 2:
-        pose_arr, closures, grid = optimise_with_loops(nodes, pose_arr, params)
-        notes.append(f"pose graph: {len(nodes)} keyframes, {closures} loop closures")
+        pose_arr, stats, grid = optimise_with_loop_stats(nodes, pose_arr, params)
+        closures = stats.closures
+        notes.append(
+            f"pose graph: {len(nodes)} keyframes, {closures} loop closures ({stats.wide} from "
+            f"{stats.wide_searches} wide searches, {stats.unconfirmed} wide matches unconfirmed, "
+            f"{stats.rejected} rejected as inconsistent)"
+        )
     traj = Trajectory.build(
         np.array(stamps),
         pose_arr[:, 0],

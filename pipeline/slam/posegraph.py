@@ -2,8 +2,15 @@
 
 Nodes are keyframes; consecutive nodes are tied by the relative pose the front end found;
 a loop closure ties a node to an earlier one it revisits, found by matching its scan against a
-local submap of that earlier place with a wide correlative search (the front end's matcher,
-coarse-to-fine), accepted only with a high score and a well-posed Hessian. The graph is solved by
+local submap of that earlier place, accepted only with a high score and a well-posed landscape.
+Two searches: a narrow correlative one (±0.5 m, ±10°, the front end's matcher) when an earlier
+node is within 1.5 m of the estimate, and, when that finds nothing, a wide one by branch and
+bound (`pipeline.slam.global_match`: ±5 m, ±30°) against an earlier node within 5 m — so a
+drift of metres still closes. A wide match is taken only when it is unambiguous in its window and
+a second wide match a few nodes later implies the same correction (two independent scans
+agreeing); after the solve, loop edges that the solution cannot satisfy (residual above 10 cm or
+3°: a wrong match the rest of the graph contradicts) are dropped and the graph solved again.
+The graph is solved by
 Gauss-Newton on SE(2) (the g2o/Karto formulation, as slam_toolbox's Ceres back end): every edge
 (i, j, z) has the error e = z⁻¹ ∘ (xᵢ⁻¹ ∘ xⱼ) weighted by its information; node 0 is fixed.
 Then every scan's pose is moved with its keyframe and the map is rebuilt at the new poses.
@@ -11,12 +18,14 @@ Then every scan's pose is moved with its keyframe and the map is rebuilt at the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from pipeline.slam.frontend import SlamParams
+from pipeline.slam.global_match import GlobalMatcher, GlobalParams, ScanMap
 from pipeline.slam.matcher import LikelihoodField, correlative_search, refine
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.se2 import compose, relative, transform_points, wrap
@@ -56,6 +65,17 @@ class LoopParams:
     angular_window: float = math.radians(10.0)
     min_score: float = 0.55
     skip: int = 5  # nodes skipped after an accepted closure
+    # The wide search (branch and bound), when the narrow one finds nothing; 0 turns it off.
+    wide_distance: float = 5.0  # an earlier node this close (estimate), searched ± this far
+    wide_angular_window: float = math.radians(30.0)
+    wide_min_score: float = 0.6
+    wide_stride: int = 3  # at most one wide search per this many nodes (it costs ~0.1-0.5 s)
+    wide_after: int = 20  # ... and only this many nodes after the last narrow closure (small drift then)
+    confirm_nodes: int = 15  # a wide match needs a consistent second one within this many nodes
+    confirm_distance: float = 0.1  # consistent: the two matches' relative pose within this (m) ...
+    confirm_angle: float = math.radians(2.0)  # ... and this
+    max_residual: float = 0.1  # after the solve, loop edges off by more than this (m) ...
+    max_residual_angle: float = math.radians(3.0)  # ... or this are dropped
 
 
 def edge_error(xi: np.ndarray, xj: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -130,13 +150,45 @@ def sequential_edges(poses: np.ndarray) -> list[Edge]:
     return out
 
 
+@dataclass(frozen=True)
+class LoopStats:
+    """What the loop search did: closures kept, and how many came from the wide search."""
+
+    closures: int = 0
+    wide: int = 0
+    wide_searches: int = 0
+    unconfirmed: int = 0  # wide matches no second match agreed with
+    rejected: int = 0  # loop edges dropped after the solve (inconsistent with the graph)
+
+
+@dataclass
+class _Pending:
+    k: int
+    edge: Edge
+    pose: np.ndarray  # node k's matched pose
+
+
+_LOOP_INFO = np.diag([1 / 0.02**2, 1 / 0.02**2, 1 / math.radians(0.5) ** 2])
+
+
 def find_loop_closures(
     nodes: list[Node], poses: np.ndarray, params: SlamParams, loop: LoopParams | None = None
 ) -> list[Edge]:
     """Loop-closure edges between graph nodes (indices into `nodes`), see the module docstring."""
+    return search_loops(nodes, poses, params, loop)[0]
+
+
+def search_loops(
+    nodes: list[Node], poses: np.ndarray, params: SlamParams, loop: LoopParams | None = None
+) -> tuple[list[Edge], LoopStats]:
+    """`find_loop_closures` and what the search did."""
     lp = loop or LoopParams()
     travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
     out: list[Edge] = []
+    pending: list[_Pending] = []
+    wide = searches = matches = 0
+    last_wide = -lp.wide_stride
+    last_narrow = -lp.wide_after
     k = 0
     while k < len(nodes):
         reachable = np.flatnonzero(travel[k] - travel[: k + 1] >= lp.min_travel)
@@ -144,27 +196,59 @@ def find_loop_closures(
             k += 1
             continue
         d = np.hypot(*(poses[reachable, :2] - poses[k, :2]).T)
-        if d.min() > lp.max_distance:
-            k += 1
-            continue
         j = int(reachable[np.argmin(d)])
-        edge = _match_to_submap(nodes, poses, k, j, params, lp)
-        if edge is None:
-            k += 1
-            continue
-        out.append(edge)
-        k += lp.skip
-    return out
+        if d.min() <= lp.max_distance:
+            edge = _match_to_submap(nodes, poses, k, j, params, lp)
+            if edge is not None:
+                out.append(edge)
+                last_narrow = k
+                k += lp.skip
+                continue
+        if (d.min() <= lp.wide_distance and k - last_wide >= lp.wide_stride
+                and k - last_narrow >= lp.wide_after):
+            last_wide = k
+            searches += 1
+            edge = _wide_match(nodes, poses, k, j, params, lp)
+            if edge is not None:
+                matches += 1
+                matched = compose(poses[edge.i], edge.z)
+                pending = [q for q in pending if k - q.k <= lp.confirm_nodes]
+                agree = [q for q in pending if _consistent(q, k, matched, poses, lp)]
+                if agree:
+                    out += [agree[-1].edge, edge]
+                    wide += 2
+                    pending = []
+                    k += lp.skip
+                    continue
+                pending.append(_Pending(k, edge, matched))
+        k += 1
+    return out, LoopStats(len(out), wide, searches, matches - wide)
+
+
+def _consistent(q: _Pending, k: int, matched: np.ndarray, poses: np.ndarray, lp: LoopParams) -> bool:
+    """Two wide matches agree: the motion between the two matched poses is the motion the front end
+    measured between the nodes (its drift over a few nodes is small; a false match's is not)."""
+    d = relative(relative(q.pose, matched), relative(poses[q.k], poses[k]))
+    return bool(math.hypot(d[0], d[1]) <= lp.confirm_distance and abs(float(d[2])) <= lp.confirm_angle)
+
+
+def _submap(nodes: list[Node], poses: np.ndarray, j: int, params: SlamParams, lp: LoopParams,
+            free_stride: int = 0) -> OccupancyGrid:
+    """The earlier place's local map: nodes j ± submap_nodes at their current estimates (rays
+    clear free space for every `free_stride`-th point; 0: none, the narrow search needs none)."""
+    lo, hi = max(0, j - lp.submap_nodes), min(len(nodes), j + lp.submap_nodes + 1)
+    grid = params.new_grid()
+    for n in range(lo, hi):
+        world = transform_points(poses[n], nodes[n].points.astype(float))
+        origin = transform_points(poses[n], nodes[n].origin.reshape(1, 2))[0]
+        grid.insert(origin, world, world[::free_stride] if free_stride else world[:0])
+    return grid
 
 
 def _match_to_submap(
     nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
 ) -> Edge | None:
-    lo, hi = max(0, j - lp.submap_nodes), min(len(nodes), j + lp.submap_nodes + 1)
-    grid = params.new_grid()
-    for n in range(lo, hi):
-        world = transform_points(poses[n], nodes[n].points.astype(float))
-        grid.insert(poses[n][:2], world, world[:0])
+    grid = _submap(nodes, poses, j, params, lp)
     fld = LikelihoodField(
         grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
     )
@@ -176,9 +260,33 @@ def _match_to_submap(
     match = refine(fld, pts, start, params.iterations, params.degenerate_ratio)
     if match.score < lp.min_score or match.degenerate_axis is not None:
         return None
-    z = relative(poses[j], match.pose)
-    info = np.diag([1 / 0.02**2, 1 / 0.02**2, 1 / math.radians(0.5) ** 2])
-    return Edge(j, k, z, info, loop=True)
+    return Edge(j, k, relative(poses[j], match.pose), _LOOP_INFO, loop=True)
+
+
+def _wide_match(
+    nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
+) -> Edge | None:
+    """Branch-and-bound match of node k within ±wide_distance / ±wide_angular_window of its estimate
+    against node j's submap; None unless found, unambiguous in the window and well-posed."""
+    pts = nodes[k].points.astype(float)
+    if len(pts) < params.min_points:
+        return None
+    grid = _submap(nodes, poses, j, params, lp, free_stride=8)
+    # Free: any cell a ray crossed (a submap's 13 scans clear the far cells only once or twice).
+    scan_map = ScanMap(
+        grid.occupied(0.6), grid.log < 0, grid.x0, grid.y0, grid.resolution, grid.hit_offsets()
+    )
+    gp = GlobalParams(
+        sigma=params.sigma,
+        min_score=lp.wide_min_score,
+        degenerate_ratio=params.degenerate_ratio,
+        refine_points=len(pts),
+        refine_voxel=params.resolution / 4.0,
+    )
+    res = GlobalMatcher(scan_map, gp).match(pts, poses[k], lp.wide_distance, lp.wide_angular_window)
+    if not res.ok or res.degenerate:
+        return None
+    return Edge(j, k, relative(poses[j], res.pose), _LOOP_INFO, loop=True)
 
 
 def optimise_with_loops(
@@ -188,14 +296,24 @@ def optimise_with_loops(
 
     Returns (new scan poses (n, 3), loop closures accepted, rebuilt grid).
     """
+    new, stats, grid = optimise_with_loop_stats(nodes, scan_poses, params, loop)
+    return new, stats.closures, grid
+
+
+def optimise_with_loop_stats(
+    nodes: list[Node], scan_poses: np.ndarray, params: SlamParams, loop: LoopParams | None = None
+) -> tuple[np.ndarray, LoopStats, OccupancyGrid]:
+    """`optimise_with_loops` with the loop search's `LoopStats` in place of the closure count."""
+    lp = loop or LoopParams()
     if len(nodes) > MAX_GRAPH_NODES:  # thin evenly: the graph solve is dense
         keep = np.linspace(0, len(nodes) - 1, MAX_GRAPH_NODES).round().astype(int)
         graph_nodes = [nodes[i] for i in keep]
     else:
         graph_nodes = list(nodes)
     before = np.array([scan_poses[nd.index] for nd in graph_nodes])
-    loops = find_loop_closures(graph_nodes, before, params, loop)
-    after = optimise(before, sequential_edges(before) + loops) if loops else before
+    loops, stats = search_loops(graph_nodes, before, params, lp)
+    after, kept = optimise_rejecting_outliers(before, sequential_edges(before), loops, lp)
+    stats = dataclasses.replace(stats, closures=len(kept), rejected=len(loops) - len(kept))
     # Each scan moves rigidly with the last graph node at or before it.
     idx = np.array([nd.index for nd in graph_nodes])
     owner = np.clip(np.searchsorted(idx, np.arange(len(scan_poses)), side="right") - 1, 0, len(idx) - 1)
@@ -206,4 +324,36 @@ def optimise_with_loops(
         world = transform_points(pose, nd.points.astype(float))
         origin = transform_points(pose, nd.origin.reshape(1, 2))[0]
         grid.insert(origin, world, world[:: max(1, params.free_ray_stride)])
-    return new, len(loops), grid
+    return new, stats, grid
+
+
+def optimise_rejecting_outliers(
+    poses: np.ndarray, sequential: list[Edge], loops: list[Edge], loop: LoopParams | None = None,
+    rounds: int = 5,
+) -> tuple[np.ndarray, list[Edge]]:
+    """Solve the graph; while loop edges disagree with the solution (residual above max_residual or
+    max_residual_angle), drop the worst of them and solve again → (poses, loop edges kept).
+
+    The worst, not every violating edge: one false closure bends the graph until its honest
+    neighbours show residuals too; dropped together, the true loop would go with it. "Worst" is
+    every violating edge within half of the largest normalised residual, so a handful of false
+    matches need a handful of rounds, not one each.
+    """
+    lp = loop or LoopParams()
+    after = optimise(poses, sequential + loops) if loops else poses
+    for _ in range(rounds):
+        if not loops:
+            break
+        excess = np.array([_excess(e, after, lp) for e in loops])
+        if excess.max() <= 1.0:
+            break
+        keep = ~((excess > 1.0) & (excess >= 0.5 * excess.max()))
+        loops = [e for e, k in zip(loops, keep, strict=True) if k]
+        after = optimise(poses, sequential + loops) if loops else poses
+    return after, loops
+
+
+def _excess(edge: Edge, poses: np.ndarray, lp: LoopParams) -> float:
+    """A loop edge's residual over its allowance (> 1: violated), the larger of position and angle."""
+    e = edge_error(poses[edge.i], poses[edge.j], edge.z)
+    return max(math.hypot(e[0], e[1]) / lp.max_residual, abs(float(e[2])) / lp.max_residual_angle)

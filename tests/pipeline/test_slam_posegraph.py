@@ -5,14 +5,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from pipeline.slam.frontend import SlamParams
 from pipeline.slam.posegraph import (
     Edge,
+    LoopParams,
     Node,
     find_loop_closures,
     optimise,
+    optimise_rejecting_outliers,
     optimise_with_loops,
+    search_loops,
     sequential_edges,
 )
 from pipeline.slam.scan import scan_points, voxel_filter
@@ -66,10 +70,63 @@ def test_loop_closure_is_found_by_matching_against_the_old_submap():
         )
     params = SlamParams()
     loops = find_loop_closures(nodes, est, params)
-    assert loops and all(e.loop and e.j - e.i > 40 for e in loops)
+    assert loops and all(e.loop and e.j - e.i > 20 for e in loops)
+    for e in loops:  # each is the true relative pose (the wide search also ties places across the room)
+        d = relative(relative(true[e.i], true[e.j]), e.z)
+        assert math.hypot(d[0], d[1]) < 0.03 and abs(math.degrees(d[2])) < 0.6
     new, closures, grid = optimise_with_loops(nodes, est, params)
     assert closures == len(loops)
     err_before = np.hypot(*(est[60:, :2] - true[60:, :2]).T).mean()
     err_after = np.hypot(*(new[60:, :2] - true[60:, :2]).T).mean()
     assert err_after < 0.5 * err_before
     assert grid.occupied().sum() > 100
+
+
+@pytest.fixture(scope="module")
+def big_drift() -> tuple[np.ndarray, np.ndarray, list[Node]]:
+    """Once round the office and a quarter again, with a yaw drift of 0.8° per node: back at the
+    start the estimate is 0.5-2 m and 32° off — beyond the narrow search's ±0.5 m / ±10°."""
+    true = np.vstack([_loop(40), _loop(40)[:10]])
+    est = _drifted(true, 0.014)
+    rng = np.random.default_rng(0)
+    nodes = []
+    for i, pose in enumerate(true):
+        r, a0, inc = scan_at(office_room(), pose, beams=1200, rng=rng)
+        pts = voxel_filter(scan_points(r, a0, inc, 0.05, 16).points, 0.02)
+        nodes.append(Node(i, est[i], pts, np.zeros(2)))
+    return true, est, nodes
+
+
+def test_wide_search_closes_a_loop_the_narrow_search_cannot(big_drift) -> None:
+    true, est, nodes = big_drift
+    err_before = np.hypot(*(est[40:, :2] - true[40:, :2]).T).mean()
+    assert err_before > 1.0
+    narrow, narrow_stats = search_loops(nodes, est, SlamParams(), LoopParams(wide_distance=0.0))
+    assert narrow == [] and narrow_stats.wide_searches == 0
+    loops, stats = search_loops(nodes, est, SlamParams())
+    assert stats.closures >= 2 and stats.wide == stats.closures
+    for e in loops:  # each near the true relative pose (the submaps themselves are smeared by the drift)
+        d = relative(relative(true[e.i], true[e.j]), e.z)
+        assert math.hypot(d[0], d[1]) < 0.15 and abs(math.degrees(d[2])) < 2.5
+    new, kept = optimise_rejecting_outliers(est, sequential_edges(est), loops)
+    assert kept == loops
+    err_after = np.hypot(*(new[40:, :2] - true[40:, :2]).T).mean()
+    assert err_after < 0.1, err_after
+
+
+def test_a_wide_match_without_a_consistent_second_one_is_not_used(big_drift) -> None:
+    _true, est, nodes = big_drift
+    loops, stats = search_loops(nodes, est, SlamParams(), LoopParams(confirm_nodes=0))
+    assert loops == [] and stats.unconfirmed >= 2 and stats.wide_searches > 0
+
+
+def test_a_false_loop_edge_is_dropped_and_the_true_ones_kept() -> None:
+    true = _loop()
+    est = _drifted(true)
+    info = np.diag([2500.0, 2500.0, 13000.0])
+    good = [Edge(i, i + 30, relative(true[i], true[i + 30]), info, True) for i in (0, 2, 4, 6)]
+    bogus = Edge(10, 25, relative(true[10], true[25]) + np.array([1.5, -0.8, 0.4]), info, True)
+    out, kept = optimise_rejecting_outliers(est, sequential_edges(est), [*good, bogus])
+    assert kept == good
+    assert np.hypot(*(out[:, :2] - true[:, :2]).T).max() < 0.1
+    assert optimise_rejecting_outliers(est, sequential_edges(est), good)[1] == good

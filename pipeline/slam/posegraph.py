@@ -18,6 +18,7 @@ Then every scan's pose is moved with its keyframe and the map is rebuilt at the 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -169,6 +170,9 @@ class _Pending:
 
 
 _LOOP_INFO = np.diag([1 / 0.02**2, 1 / 0.02**2, 1 / math.radians(0.5) ** 2])
+# A wide match is weighted less: it is there to pull a drift of metres back, and its submap can be
+# smeared by that very drift; where narrow closures exist, they should decide the last centimetre.
+_WIDE_INFO = np.diag([1 / 0.05**2, 1 / 0.05**2, 1 / math.radians(1.0) ** 2])
 
 
 def find_loop_closures(
@@ -232,23 +236,32 @@ def _consistent(q: _Pending, k: int, matched: np.ndarray, poses: np.ndarray, lp:
     return bool(math.hypot(d[0], d[1]) <= lp.confirm_distance and abs(float(d[2])) <= lp.confirm_angle)
 
 
-def _submap(nodes: list[Node], poses: np.ndarray, j: int, params: SlamParams, lp: LoopParams,
-            free_stride: int = 0) -> OccupancyGrid:
-    """The earlier place's local map: nodes j ± submap_nodes at their current estimates (rays
-    clear free space for every `free_stride`-th point; 0: none, the narrow search needs none)."""
+def _submap(
+    nodes: list[Node], poses: np.ndarray, j: int, params: SlamParams, lp: LoopParams, free_stride: int = 0
+) -> tuple[OccupancyGrid, np.ndarray | None]:
+    """The earlier place's local map: nodes j ± submap_nodes at their current estimates, hits only
+    (rays clearing walls seen at a slant would move them), and with `free_stride` > 0 the cells
+    the rays of every free_stride-th point cross (where the robot can have been), else None."""
     lo, hi = max(0, j - lp.submap_nodes), min(len(nodes), j + lp.submap_nodes + 1)
     grid = params.new_grid()
+    rays = []
     for n in range(lo, hi):
         world = transform_points(poses[n], nodes[n].points.astype(float))
         origin = transform_points(poses[n], nodes[n].origin.reshape(1, 2))[0]
-        grid.insert(origin, world, world[::free_stride] if free_stride else world[:0])
-    return grid
+        grid.insert(origin, world, world[:0])
+        rays.append((origin, world[::free_stride] if free_stride else world[:0]))
+    if not free_stride:
+        return grid, None
+    cleared = copy.deepcopy(grid)  # same cells: every ray end lies inside the grid already
+    for origin, ends in rays:
+        cleared.insert(origin, ends, ends)
+    return grid, cleared.log < grid.log
 
 
 def _match_to_submap(
     nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
 ) -> Edge | None:
-    grid = _submap(nodes, poses, j, params, lp)
+    grid, _ = _submap(nodes, poses, j, params, lp)
     fld = LikelihoodField(
         grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
     )
@@ -271,11 +284,10 @@ def _wide_match(
     pts = nodes[k].points.astype(float)
     if len(pts) < params.min_points:
         return None
-    grid = _submap(nodes, poses, j, params, lp, free_stride=8)
     # Free: any cell a ray crossed (a submap's 13 scans clear the far cells only once or twice).
-    scan_map = ScanMap(
-        grid.occupied(0.6), grid.log < 0, grid.x0, grid.y0, grid.resolution, grid.hit_offsets()
-    )
+    grid, free = _submap(nodes, poses, j, params, lp, free_stride=8)
+    assert free is not None
+    scan_map = ScanMap(grid.occupied(0.6), free, grid.x0, grid.y0, grid.resolution, grid.hit_offsets())
     gp = GlobalParams(
         sigma=params.sigma,
         min_score=lp.wide_min_score,
@@ -286,7 +298,7 @@ def _wide_match(
     res = GlobalMatcher(scan_map, gp).match(pts, poses[k], lp.wide_distance, lp.wide_angular_window)
     if not res.ok or res.degenerate:
         return None
-    return Edge(j, k, relative(poses[j], res.pose), _LOOP_INFO, loop=True)
+    return Edge(j, k, relative(poses[j], res.pose), _WIDE_INFO, loop=True)
 
 
 def optimise_with_loops(

@@ -11,7 +11,7 @@ import csv
 import hashlib
 import io
 import itertools
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,14 +24,26 @@ from pipeline.errors import InputError
 POSITION_COLUMNS = ("Timestamp", "X_Pos", "Y_Pos")
 
 
-def rows_path(csv_path: str | Path) -> Path:
-    """The rows sidecar of a fingerprint CSV (per-row extras: floor, building, residuals, ...):
-    `DIR/NAME.rows.csv` beside `DIR/NAME.csv`."""
+# The sidecars of `DIR/NAME.csv` are `DIR/NAME<suffix>`, so several datasets share a folder.
+SIDECAR_SUFFIXES = {"rows": ".rows.csv", "aps": ".aps.csv", "survey": ".survey.json"}
+# Exports before the named sidecars wrote these fixed names (one dataset per folder); still read.
+LEGACY_SIDECAR_NAMES = {"aps": "aps.csv", "survey": "survey.json"}
+
+
+def sidecar_path(csv_path: str | Path, kind: str) -> Path:
+    """A fingerprint CSV's sidecar `kind` ("rows", "aps", "survey"): `DIR/NAME.<kind>.<ext>` beside
+    `DIR/NAME.csv`."""
     csv_path = Path(csv_path)
     if not csv_path.name:  # "", ".", "/": a directory, never a CSV
         shown = "an empty path" if str(csv_path) == "." else str(csv_path)
         raise InputError(f"expected a CSV file, got {shown}")
-    return csv_path.with_name(f"{csv_path.stem}.rows.csv")
+    return csv_path.with_name(f"{csv_path.stem}{SIDECAR_SUFFIXES[kind]}")
+
+
+def rows_path(csv_path: str | Path) -> Path:
+    """The rows sidecar of a fingerprint CSV (per-row extras: floor, building, session,
+    residuals, ...): `DIR/NAME.rows.csv` beside `DIR/NAME.csv`."""
+    return sidecar_path(csv_path, "rows")
 
 
 @dataclass
@@ -175,3 +187,22 @@ def read_csv(path: str | Path) -> FingerprintTable:
     limits.check_span(str(path), POSITION_COLUMNS[1:], pos[:, 1:])
     limits.check_columns(str(path), ap_cols, rssi, limits.RSSI, empty_ok=True)
     return FingerprintTable(pos[:, 0], pos[:, 1:3].copy(), [str(c) for c in ap_cols], rssi)
+
+
+def concat_tables(tables: Sequence[FingerprintTable]) -> FingerprintTable:
+    """The rows of several tables, in order, over the union of their APs (the first table's order,
+    then each new AP where it first appears); NaN where a table lacks an AP, as for an AP not
+    heard. Extras are stacked by column name (a column some tables lack is NaN in their rows)."""
+    if not tables:
+        raise ValueError("no tables to concatenate")
+    bssids = list(dict.fromkeys(b for t in tables for b in t.bssids))
+    col_of = {b: j for j, b in enumerate(bssids)}
+    rssi = np.full((sum(len(t) for t in tables), len(bssids)), np.nan)
+    start = 0
+    for t in tables:
+        rssi[start:start + len(t), [col_of[b] for b in t.bssids]] = t.rssi
+        start += len(t)
+    frames = [t.extras if len(t.extras.columns) else pd.DataFrame(index=range(len(t))) for t in tables]
+    extras = pd.concat(frames, ignore_index=True) if any(len(f.columns) for f in frames) else pd.DataFrame()
+    return FingerprintTable(np.concatenate([t.timestamp for t in tables]),
+                            np.concatenate([t.xy for t in tables]).reshape(-1, 2), bssids, rssi, extras)

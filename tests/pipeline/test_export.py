@@ -54,7 +54,7 @@ def test_csv_exact_bytes_and_pandas_reread(tmp_path: Path) -> None:
 
 def test_aps_csv_values(tmp_path: Path) -> None:
     export_aligned(small_alignment(), tmp_path / "fp.csv")
-    with (tmp_path / "aps.csv").open() as fh:
+    with (tmp_path / "fp.aps.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [r["bssid"] for r in rows] == ["02:00:00:00:00:0a", "02:00:00:00:00:0b", "02:00:00:00:00:0c"]
     a = rows[0]
@@ -69,7 +69,7 @@ def test_survey_json_and_rows_sidecar(tmp_path: Path) -> None:
     truth = Trajectory(aligned.trajectory.stamps, aligned.trajectory.x, aligned.trajectory.y + 0.1,
                        aligned.trajectory.yaw, "map", "ground_truth")
     export_aligned(aligned, tmp_path / "fp.csv", source_bag="/bags/b", bag_duration_s=2.0, truth=truth)
-    s = json.loads((tmp_path / "survey.json").read_text())
+    s = json.loads((tmp_path / "fp.survey.json").read_text())
     assert s["source_bag"] == "/bags/b" and s["bag_duration_s"] == 2.0
     assert s["duration_s"] == pytest.approx(1.3)  # first scan start 0.1 s → last scan end 1.4 s
     assert s["rp_count"] == 2 and s["aps"] == 3
@@ -92,9 +92,25 @@ def test_existing_output_needs_force(tmp_path: Path) -> None:
     export_aligned(small_alignment(), tmp_path / "fp.csv")
     with pytest.raises(InputError, match=r"output exists: .*fp\.csv.*use --force"):
         export_aligned(small_alignment(), tmp_path / "fp.csv")
-    with pytest.raises(InputError, match=r"aps\.csv"):  # the shared sidecars count too
-        export_aligned(small_alignment(), tmp_path / "other.csv")
+    (tmp_path / "fp.aps.csv").unlink()
+    with pytest.raises(InputError, match=r"output exists: .*fp\.survey\.json"):  # each sidecar counts
+        export_aligned(small_alignment(), tmp_path / "fp.csv")
     export_aligned(small_alignment(), tmp_path / "fp.csv", force=True)
+
+
+def test_two_exports_share_a_folder(tmp_path: Path) -> None:
+    """The sidecars are named after the CSV (they had fixed names: a second export into the folder
+    was refused, `output exists: aps.csv`), so a folder holds a dataset per survey."""
+    first = export_aligned(small_alignment(), tmp_path / "run1.csv", source_bag="/bags/one")
+    second = export_aligned(small_alignment(), tmp_path / "run2.csv", source_bag="/bags/two")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "run1.aps.csv", "run1.csv", "run1.rows.csv", "run1.survey.json",
+        "run2.aps.csv", "run2.csv", "run2.rows.csv", "run2.survey.json"]
+    assert first.paths["aps"].read_bytes() == second.paths["aps"].read_bytes()
+    surveys = [json.loads(r.paths["survey"].read_text()) for r in (first, second)]
+    assert [(s["csv"], s["source_bag"]) for s in surveys] == [("run1.csv", "/bags/one"),
+                                                             ("run2.csv", "/bags/two")]
+    assert pd.read_csv(second.paths["rows"])["session"].tolist() == ["two", "two"]
 
 
 def test_export_bag_end_to_end(tmp_path: Path) -> None:

@@ -47,7 +47,7 @@ def test_simulated_bag_exports(sim_bag: Path, tmp_path: Path) -> None:
     sidecar = pd.read_csv(tmp_path / "fp.rows.csv")
     assert {"true_x", "true_y", "err_m", "err_obs_m"} <= set(sidecar.columns)
     assert res.survey["ground_truth"]["err_mean_m"] == pytest.approx(sidecar["err_m"].mean())
-    aps = pd.read_csv(tmp_path / "aps.csv")
+    aps = pd.read_csv(tmp_path / "fp.aps.csv")
     assert aps["bssid"].tolist() == res.table.bssids
     heard = (~np.isnan(res.table.rssi)).sum(axis=0)
     assert aps["times_seen"].tolist() == heard.tolist()

@@ -65,9 +65,9 @@ def test_export_writes_escaped_ssids_to_aps_csv(tmp_path: Path, capsys) -> None:
     bag = bf.write_bag(tmp_path / "bag", survey)
     out = tmp_path / "out"
     assert main(["export", str(bag), "-o", str(out / "fp.csv")]) == 0
-    raw = (out / "aps.csv").read_bytes()
+    raw = (out / "fp.aps.csv").read_bytes()
     assert not re.search(rb"[\x00-\x08\x0b-\x1f\x7f]", raw)  # no control byte in the file at all
-    with (out / "aps.csv").open(newline="", encoding="utf-8") as fh:
+    with (out / "fp.aps.csv").open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == len(hostile)
     stored = {r["bssid"]: r["ssid"] for r in rows}

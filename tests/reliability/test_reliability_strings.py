@@ -106,7 +106,7 @@ def test_hostile_ssids_survive_the_bag_and_aps_csv(tmp_path: Path, capsys) -> No
                  "--out", str(bag)]) == 0
     out.mkdir()
     assert main(["export", str(bag), "-o", str(out / "fp.csv")]) == 0
-    with (out / "aps.csv").open(newline="", encoding="utf-8") as fh:
+    with (out / "fp.aps.csv").open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     by_bssid = {r["bssid"]: r["ssid"] for r in rows}
     # aps.csv holds iw's \xNN form (issue 11 item 8): no raw control byte, and the broadcast SSID
@@ -116,7 +116,7 @@ def test_hostile_ssids_survive_the_bag_and_aps_csv(tmp_path: Path, capsys) -> No
     assert unescape_ssid(by_bssid["02:1a:11:f0:00:02"]) == evil_b
     header = (out / "fp.csv").read_text().splitlines()[0].split(",")
     assert len(rows) == len(header) - 3  # a newline in an SSID did not add a row
-    assert pd.read_csv(out / "aps.csv").shape[0] == len(rows)
+    assert pd.read_csv(out / "fp.aps.csv").shape[0] == len(rows)
 
 
 def _toml(s: str) -> str:
@@ -139,10 +139,10 @@ def test_export_can_hash_bssids(tmp_path: Path) -> None:
     assert not set(cols[rnd]) & set(cols[h1]) and not set(cols[h1]) & set(cols[plain])
     for b in cols[h1]:
         assert int(b[:2], 16) & 0b11 == 0b10  # locally administered, unicast: still a MAC
-    aps = pd.read_csv(h1 / "aps.csv")
+    aps = pd.read_csv(h1 / "fp.aps.csv")
     assert set(aps["bssid"]) == set(cols[h1])
     assert (plain / "fp.csv").read_text().splitlines()[1:] == (h1 / "fp.csv").read_text().splitlines()[1:]
-    for text in [(h1 / n).read_text() for n in ("fp.csv", "aps.csv", "survey.json", "fp.rows.csv")]:
+    for text in [(h1 / n).read_text() for n in ("fp.csv", "fp.aps.csv", "fp.survey.json", "fp.rows.csv")]:
         assert not any(b in text for b in cols[plain]), "an original BSSID leaked"
 
 

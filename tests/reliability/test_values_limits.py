@@ -169,14 +169,14 @@ def test_export_excludes_and_counts_impossible_bag_values(tmp_path: Path, capsys
     text = capsys.readouterr().out
     assert f"excluded: {n_bad} impossible value(s)" in text
     assert "note: excluded as impossible (docs/pipeline.md, Valid ranges): " in text
-    survey = strict((out / "survey.json").read_text())
+    survey = strict((out / "fp.survey.json").read_text())
     zeros = {"scans_stamp": 0, "observations_rssi": 0, "observations_frequency": 0, "poses": 0}
     assert survey["excluded_values"] == {**zeros, key: n_bad}
     assert any(n.startswith("excluded as impossible") for n in survey["notes"])
     table = read_csv(out / "fp.csv")
     heard = table.rssi[~np.isnan(table.rssi)]
     assert heard.size and heard.max() <= -1 and heard.min() >= -127
-    aps = (out / "aps.csv").read_text().splitlines()[1:]
+    aps = (out / "fp.aps.csv").read_text().splitlines()[1:]
     assert all(int(a.split(",")[2]) in (2412, 2437, 2462) for a in aps)
     # The bag is read as recorded each time: the same counts again.
     assert main(["export", str(bag), "-o", str(tmp_path / "again" / "fp.csv"), "--json"]) == 0

@@ -88,7 +88,7 @@ def test_export_switches_floor_at_the_first_scan_after_the_event(two_floor_surve
     # The CSV itself stays the paper's format.
     assert pd.read_csv(tmp_path / "fp.csv", nrows=0).columns[:3].tolist() == ["Timestamp", "X_Pos", "Y_Pos"]
     assert "floor" not in pd.read_csv(tmp_path / "fp.csv", nrows=0).columns
-    survey = json.loads((tmp_path / "survey.json").read_text())
+    survey = json.loads((tmp_path / "fp.survey.json").read_text())
     assert survey["floors"] == [{"floor": 2, "building": "B", "rows": int((t < change).sum())},
                                 {"floor": 3, "building": "B", "rows": int((t >= change).sum())}]
     assert any("own map frame" in n for n in survey["notes"])

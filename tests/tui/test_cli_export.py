@@ -52,7 +52,7 @@ def test_export_writes_and_refuses_to_overwrite(capsys: pytest.CaptureFixture[st
     assert code == 0, err
     survey = json.loads(text)
     assert survey["alignment_method"] == "nearest" and survey["rp_count"] > 10
-    assert json.loads((tmp_path / "survey.json").read_text())["rp_count"] == survey["rp_count"]
+    assert json.loads((tmp_path / "fp.survey.json").read_text())["rp_count"] == survey["rp_count"]
     assert len(pd.read_csv(out)) == survey["rp_count"]
     code, _, err = run(capsys, "export", str(bag), "-o", str(out))
     one_line_error(code, err, "export", "output exists")

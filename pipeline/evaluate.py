@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.dataset import read_rows_sidecar
+from pipeline.dataset import SESSION_COLUMN, read_rows_sidecar
 from pipeline.errors import InputError
 from pipeline.features import ApMatch
 from pipeline.fingerprints import FingerprintTable
@@ -44,6 +44,7 @@ class Evaluation:
     places: Places = field(default_factory=Places)  # the rows' true floors/buildings
     prediction: Prediction | None = None  # with the predicted floors/buildings
     metrics_places: PlaceMetrics | None = None  # multi-floor/-building data
+    sessions: np.ndarray | None = None  # (n,) each row's survey (the rows sidecar's session column)
 
     @property
     def errors(self) -> np.ndarray:
@@ -64,6 +65,22 @@ class Evaluation:
             out["vs_truth"] = self.metrics_truth.to_dict()
         if self.metrics_places is not None:
             out["places"] = self.metrics_places.to_dict()
+        if self.sessions is not None and len(set(self.sessions.tolist())) > 1:
+            out["sessions"] = self.per_session()
+        return out
+
+    def per_session(self) -> dict[str, dict[str, Any]]:
+        """Each session's vs_labels (and vs_truth) metrics, in order of first appearance."""
+        assert self.sessions is not None
+        out: dict[str, dict[str, Any]] = {}
+        for name in dict.fromkeys(self.sessions.tolist()):
+            rows = self.sessions == name
+            entry = {"vs_labels": compute_metrics(self.labels[rows], self.predictions[rows]).to_dict()}
+            if self.truth is not None:
+                ok = rows & ~np.isnan(self.truth).any(axis=1)
+                if ok.any():
+                    entry["vs_truth"] = compute_metrics(self.truth[ok], self.predictions[ok]).to_dict()
+            out[str(name)] = entry
         return out
 
 
@@ -119,8 +136,10 @@ def evaluate(localizer: Localizer, table: FingerprintTable, truth: np.ndarray | 
     places = places_of(table)
     _check_buildings(localizer, places)
     pred, info = localizer.predict_table_full(table)
+    sessions = (table.extras[SESSION_COLUMN].astype(str).to_numpy() if SESSION_COLUMN in table.extras.columns
+                else None)
     ev = Evaluation(info, pred.xy, np.asarray(table.xy, float), compute_metrics(table.xy, pred.xy),
-                    places=places, prediction=pred)
+                    places=places, prediction=pred, sessions=sessions)
     floors = places.floor is not None and (places.n_floors > 1 or pred.floor is not None)
     buildings = places.building is not None and (places.n_buildings > 1 or pred.building is not None)
     if floors or buildings:
@@ -218,7 +237,7 @@ def holdout_experiment(
     if split is None:
         seed = config.seed if split_seed is None else split_seed
         places = places_of(table)
-        sessions = table.extras["session"].to_numpy() if "session" in table.extras.columns else None
+        sessions = table.extras[SESSION_COLUMN].to_numpy() if SESSION_COLUMN in table.extras.columns else None
         split = make_split(split_kind, table.xy, test_fraction, seed, block_m,
                            place_keys=places.keys(len(table)) if places.known else None, sessions=sessions)
     train_rows = table.subset(split.train)

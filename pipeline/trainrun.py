@@ -1,7 +1,8 @@
 """What `wifi-survey train` (and the TUI's train key) does, in one call: split, train, score, refit.
 
 1. Hold out whole groups of rows (`split_kind`, default spatial blocks; the paper's random row
-   split only when asked, and then labelled optimistic in every report).
+   split only when asked, and then labelled optimistic in every report), or the named surveys
+   (`test_sessions`: the rows whose `session` is one of them, `session_holdout`).
 2. Train the model on the rest (`auto`: select by grouped cross-validation on those rows only).
 3. Score it on the held-out rows: 2D error (vs labels, and vs truth in simulation), floor and
    building hit rates and the competition error on multi-floor data.
@@ -16,16 +17,20 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from pipeline.auto import SELECTION_META, fit_selected
+from pipeline.dataset import SESSION_COLUMN
+from pipeline.errors import InputError
 from pipeline.evaluate import Experiment, holdout_experiment
 from pipeline.fingerprints import FingerprintTable
 from pipeline.modeldir import Localizer
-from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OneGroupError
+from pipeline.splits import DEFAULT_BLOCK_M, DEFAULT_SPLIT, OneGroupError, Split
+from pipeline.text import sanitize_for_terminal
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 
 REFIT_MAX_ROWS = 8000
@@ -53,14 +58,18 @@ def run_training(
     progress: Progress | None = None,
     on_epoch_end: EpochCallback | None = None,
     cancel: threading.Event | None = None,
+    test_sessions: Sequence[str] | None = None,
 ) -> TrainRun:
     """Split → train → score (× seeds) → refit on all rows; see the module docstring.
 
     Args:
         refit: True / False; None = refit when the table has at most REFIT_MAX_ROWS rows.
+        test_sessions: hold out exactly these sessions (`session_holdout`; `split_kind` and
+            `test_fraction` are then not used).
     """
     if refit is None:
         refit = len(table) <= REFIT_MAX_ROWS
+    fixed = session_holdout(table, test_sessions) if test_sessions else None
     experiments: list[Experiment] = []
     skipped = ""
     for i in range(seeds):
@@ -73,7 +82,10 @@ def run_training(
         run = {"split_seed": config.seed, "truth": truth, "on_epoch_end": on_epoch_end, "cancel": cancel,
                "progress": stage, "block_m": block_m}
         try:
-            exp = holdout_experiment(table, cfg, split_kind, test_fraction=test_fraction, **run)
+            if fixed is not None:
+                exp = holdout_experiment(table, cfg, fixed.kind, split=fixed, **run)
+            else:
+                exp = holdout_experiment(table, cfg, split_kind, test_fraction=test_fraction, **run)
         except OneGroupError as exc:  # a survey of one spot: train on all of it, say why nothing is scored
             skipped = str(exc)
             exp = holdout_experiment(table, cfg, split_kind, test_fraction=0.0, **run)
@@ -82,7 +94,10 @@ def run_training(
             break
     first = experiments[0]
     loc = first.localizer
-    report: dict[str, Any] = {"model": loc.kind, "split": first.split.describe()}
+    split_info = describe_split(first.split, table)
+    for e in experiments:
+        e.localizer.meta["split"] = split_info
+    report: dict[str, Any] = {"model": loc.kind, "split": split_info}
     if skipped:
         report["holdout_skipped"] = skipped
     if first.evaluation is not None:
@@ -131,6 +146,40 @@ def run_training(
     if "seeds" in report:
         loc.meta["seeds"] = report["seeds"]
     return TrainRun(loc, report, experiments)
+
+
+def session_holdout(table: FingerprintTable, names: Sequence[str]) -> Split:
+    """A session split that holds out exactly the sessions `names` (the rows sidecar's `session`
+    column: `train A.csv B.csv --test-session B`, or an export of several bags).
+
+    Raises:
+        InputError: no session column, a name that is not a session (the sessions are listed), or
+            every session named (nothing left to train on).
+    """
+    if SESSION_COLUMN not in table.extras.columns:
+        raise InputError("--test-session needs surveys to choose from: train on several CSVs, or on "
+                         "an export of several bags (this data has no session column)")
+    sessions = table.extras[SESSION_COLUMN].astype(str).to_numpy()
+    known = list(dict.fromkeys(sessions.tolist()))
+    listed = ", ".join(sanitize_for_terminal(k, max_len=60) for k in known[:20])
+    for name in names:
+        if name not in known:
+            raise InputError(f"no session '{sanitize_for_terminal(name, max_len=60)}' in the data "
+                             f"(sessions: {listed})")
+    test = np.isin(sessions, list(names))
+    if test.all():
+        raise InputError(f"--test-session names every session ({listed}): none is left to train on")
+    _, labels = np.unique(sessions, return_inverse=True)
+    return Split("session", np.flatnonzero(~test), np.flatnonzero(test), labels.reshape(-1).astype(np.int64))
+
+
+def describe_split(split: Split, table: FingerprintTable) -> dict[str, Any]:
+    """`Split.describe()`, with the held-out sessions' names for a session split."""
+    out = split.describe()
+    if split.kind == "session" and SESSION_COLUMN in table.extras.columns and len(split.test):
+        held = table.extras[SESSION_COLUMN].astype(str).to_numpy()[split.test]
+        out["test_sessions"] = list(dict.fromkeys(held.tolist()))
+    return out
 
 
 def seed_spread(experiments: list[Experiment]) -> dict[str, Any]:

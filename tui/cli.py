@@ -34,10 +34,10 @@ class Verb(NamedTuple):
 VERBS: dict[str, Verb] = {
     "drive": Verb("drive", "the operator TUI: drive, record, export, train (the default verb)", ("textual",)),
     "simulate": Verb("simulate", "headless survey in the simulator (autopilot covering the room) → bag"),
-    "export": Verb("export", "bag → fingerprint CSV (+aps.csv, survey.json)"),
-    "train": Verb("train", "train a localisation model (auto, paper DNN, KNN, WKNN) from a CSV",
+    "export": Verb("export", "bag(s) → fingerprint CSV (+NAME.aps.csv, NAME.survey.json)"),
+    "train": Verb("train", "train a localisation model (auto, paper DNN, KNN, WKNN) from CSV(s)",
                    ("torch", "sklearn")),
-    "evaluate": Verb("evaluate", "evaluate a trained model on a fingerprint CSV", ("torch", "matplotlib")),
+    "evaluate": Verb("evaluate", "evaluate a trained model on fingerprint CSV(s)", ("torch", "matplotlib")),
     "import": Verb("import_dataset", "public dataset (UJIIndoorLoc/SURIMI CSV) → fingerprint CSV"),
     "slam": Verb("slam", "refine a bag's trajectory by scan matching; map PGM+YAML+PNG; ATE vs ground truth"),
     "heatmap": Verb("heatmap", "CSV → PNG heatmap of one AP (or the sample locations)", ("matplotlib",)),

@@ -94,7 +94,9 @@ def test_evaluate_record_and_human_output(tmp_path, csv, capsys) -> None:
     assert (reg["type"], reg["k"], reg["weighted"], reg["metric"]) == ("knn", 4, True, "euclidean")
     assert reg["rows"] == 160
     assert meta["kind"] == "wknn" and meta["version"] == 2
-    assert meta["metrics"]["survey.csv"]["vs_labels"]["n"] == 160
+    key = next(k for k in meta["metrics"] if k.startswith("survey.csv@"))
+    assert len(key) == len("survey.csv@") + 8 and meta["metrics"][key]["vs_labels"]["n"] == 160
+    assert meta["metrics"][key]["csv"] == [str(csv.resolve())]
     assert "holdout" in meta["metrics"] and meta["source_csv"].endswith("survey.csv")
 
 

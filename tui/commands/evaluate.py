@@ -1,12 +1,17 @@
-"""`wifi-survey evaluate MODEL CSV`: score a model directory on a CSV used as a held-out set.
+"""`wifi-survey evaluate MODEL CSV…`: score a model directory on CSV(s) used as a held-out set.
 
 This is the first-class honest number: a CSV the model never saw (another run of the robot, a
 public dataset's test file). APs are matched by name: the CSV's columns are reordered to the
 model's AP order, model APs the CSV lacks are filled with the model's fill value, CSV APs the
 model never saw are ignored (the count of matched APs is reported). The CSV's rows sidecar
 (`<stem>.rows.csv`) gives floors and buildings (scored: hit rates and the competition error) and,
-in simulation, the true positions (scored too). `--record` stores the result in model.json under
-the CSV's name (or `--record-as NAME`) and never replaces an earlier result.
+in simulation, the true positions (scored too). Several CSVs are merged into one test set (the
+union of their APs, one session per CSV, each session also scored on its own).
+
+`--record` stores the result in model.json under `<CSV name>@<8 hex digits of the data's hash>`
+(`run2.csv@3f09a1c2`; `a.csv+b.csv@…` for several), or `--record-as NAME`, with the CSVs' paths and
+the data's full hash: two different CSVs of one name get two entries, and an earlier result is
+never replaced (recording the same data again is refused).
 """
 
 from __future__ import annotations
@@ -16,19 +21,22 @@ from pathlib import Path
 
 from pipeline.options import PAPER_MAE_M
 from pipeline.outputs import guard_outputs, output_path
+from pipeline.text import sanitize_for_terminal
 from tui.commands.train import metrics_lines
 from tui.jsonout import print_json
+
+RECORD_HASH_DIGITS = 8
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate",
-        help="evaluate a trained model on a fingerprint CSV",
+        help="evaluate a trained model on fingerprint CSV(s)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("model", help="model directory (from `wifi-survey train`)")
-    p.add_argument("csv", help="fingerprint CSV to evaluate on (held-out set)")
+    p.add_argument("csv", nargs="+", help="fingerprint CSV to evaluate on (held-out set); several: merged")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument(
         "--plots",
@@ -38,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--record",
         action="store_true",
-        help="also store the metrics in the model's model.json (under metrics.<csv name>)",
+        help="also store the metrics in the model's model.json (under metrics.<csv name>@<data hash>)",
     )
     p.add_argument(
         "--record-as", metavar="NAME", help="the name to record the metrics under (implies --record)"
@@ -47,30 +55,32 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.dataset import read_dataset
+    from pipeline.dataset import read_datasets
     from pipeline.errors import InputError
     from pipeline.evaluate import evaluate, truth_from_extras
     from pipeline.fingerprints import rows_path
     from pipeline.modeldir import load, update_metrics
     from pipeline.plots import plot_error_cdf, plot_predictions_by_floor
 
-    record_key = args.record_as
-    if record_key is None and args.record:
-        record_key = Path(args.csv).name
-    if record_key is not None and not record_key.strip():
+    if args.record_as is not None and not args.record_as.strip():
         raise InputError("--record-as needs a name")
     if args.plots is not None:
         plots = output_path(args.plots, "--plots")
         guard_outputs([plots / "error_cdf.png", plots / "predictions.png"], directories=[plots],
-                      inputs=[args.csv, rows_path(args.csv)])
+                      inputs=[*args.csv, *map(rows_path, args.csv)])
     localizer = load(args.model)
+    table = read_datasets(args.csv)
+    data_hash = table.content_hash()
+    record_key = args.record_as
+    if record_key is None and args.record:
+        record_key = record_name(args.csv, data_hash)
     if record_key is not None and record_key in localizer.meta.get("metrics", {}):
-        raise InputError(
-            f"{args.model}: metrics {record_key!r} are recorded already (use --record-as NAME to keep both)"
-        )
-    table = read_dataset(args.csv)
+        same = localizer.meta["metrics"][record_key].get("dataset_hash") == data_hash
+        raise InputError(f"{args.model}: metrics {record_key!r} are recorded already"
+                         + (" for this same data" if same else "") + " (use --record-as NAME to keep both)")
     ev = evaluate(localizer, table, truth_from_extras(table))
-    result = {"model_dir": str(args.model), "model": localizer.kind, "csv": str(args.csv), **ev.to_dict()}
+    csvs: str | list[str] = str(args.csv[0]) if len(args.csv) == 1 else [str(c) for c in args.csv]
+    result = {"model_dir": str(args.model), "model": localizer.kind, "csv": csvs, **ev.to_dict()}
     if args.plots is not None:
         out = Path(args.plots)
         errors = {f"{localizer.kind} vs CSV positions": ev.errors}
@@ -86,12 +96,14 @@ def run(args: argparse.Namespace) -> int:
             ),
         ]
     if record_key is not None:
-        update_metrics(args.model, record_key, ev.to_dict())
+        update_metrics(args.model, record_key, {**ev.to_dict(), "dataset_hash": data_hash,
+                                                "csv": [str(Path(c).resolve()) for c in args.csv]})
         result["recorded_as"] = record_key
     if args.json:
         print_json(result)
         return 0
-    print(f"{localizer.kind} model {args.model} on {args.csv}: {ev.ap_match.describe()}")
+    shown = ', '.join(sanitize_for_terminal(c) for c in args.csv)
+    print(f"{localizer.kind} model {args.model} on {shown}: {ev.ap_match.describe()}")
     for line in metrics_lines(result):
         print(line)
     for p in result.get("plots", []):
@@ -99,3 +111,9 @@ def run(args: argparse.Namespace) -> int:
     if record_key is not None:
         print(f"  recorded in {Path(args.model) / 'model.json'} as {record_key!r}")
     return 0
+
+
+def record_name(csvs: list[str], data_hash: str) -> str:
+    """The default --record key: the CSVs' file names and the data's hash (`run2.csv@3f09a1c2`), so
+    two CSVs of one name in different folders are two entries, and the same data is one."""
+    return "+".join(Path(c).name for c in csvs) + "@" + data_hash[:RECORD_HASH_DIGITS]

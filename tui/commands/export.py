@@ -1,4 +1,5 @@
-"""`wifi-survey export BAG -o CSV`: survey bag → fingerprint CSV (+ aps.csv, survey.json, NAME.rows.csv).
+"""`wifi-survey export BAG… -o NAME.csv`: survey bag(s) → fingerprint CSV (+ NAME.aps.csv, NAME.survey.json,
+NAME.rows.csv).
 
 Each WiFi scan becomes one reference point: its position comes from the pose source (default
 auto: the refined trajectory of `wifi-survey slam` if stored with the bag, else tf
@@ -7,6 +8,10 @@ by --method (interp: pose interpolated at the scan's median seen time;
 nearest: nearest pose stamp; dtw: the paper's dynamic time warping). docs/alignment.md compares
 them. When the survey recorded the floor (`drive --floor`, the TUI's `f`), each row's floor and
 building go to NAME.rows.csv (`floor`, `building`) and survey.json lists the floors' row counts.
+
+Several bags (surveys of one floor in one frame) give one dataset: the union of their APs, each
+row's bag in NAME.rows.csv's `session` column (the bag's name), survey.json's totals plus one
+entry per session; `train --split session` / `--test-session NAME` then hold out whole surveys.
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from tui.options import positive_float
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("export", help="bag → fingerprint CSV (+aps.csv, survey.json)",
+    p = subparsers.add_parser("export", help="bag(s) → fingerprint CSV (+NAME.aps.csv, NAME.survey.json)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", help="survey bag (rosbag2 directory, or a .db3/.mcap file)")
+    p.add_argument("bag", nargs="+",
+                   help="survey bag (rosbag2 directory, or a .db3/.mcap file); several: one merged dataset")
     p.add_argument("-o", "--output", required=True, help="fingerprint CSV to write")
     p.add_argument("--method", choices=METHODS, default="interp", help="time alignment (default: interp)")
     p.add_argument("--pose-source", default="auto",
@@ -48,11 +54,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.export import export_bag
+    from pipeline.export import export_bags
     from pipeline.floors import describe_floors
     if args.salt is not None and not args.hash_bssids:
         raise InputError("--salt only makes sense with --hash-bssids")
-    result = export_bag(args.bag, args.output, args.method, args.pose_source, force=args.force,
+    result = export_bags(args.bag, args.output, args.method, args.pose_source, force=args.force,
                         max_gap_s=args.max_gap, cell=args.cell, scan_time=args.scan_time,
                         hash_bssids=args.hash_bssids, salt=args.salt)
     s = result.survey
@@ -76,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
               f"median {g['err_median_m']:.3f} m, p95 {g['err_p95_m']:.3f} m")
     if s.get("floors"):
         print(f"  floors: {describe_floors(s['floors'])}")
+    for part in s.get("sessions", []):
+        print(f"  session {sanitize_for_terminal(part['session'])}: {part['rp_count']} reference points, "
+              f"poses from {part['pose_source']}")
     for note in s["notes"]:  # notes may quote the bag (frame names, a sidecar's text)
         print(f"  note: {sanitize_for_terminal(note)}")
     print(f"  also wrote {result.paths['aps'].name}, {result.paths['survey'].name}, "

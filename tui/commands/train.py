@@ -1,4 +1,4 @@
-"""`wifi-survey train CSV -o MODEL`: fingerprint CSV → model directory, with a progress bar.
+"""`wifi-survey train CSV… -o MODEL`: fingerprint CSV(s) → model directory, with a progress bar.
 
 Whole spatial blocks of the CSV (default; or locations, sessions, or — optimistic — random rows)
 are held out; the model is trained on the rest and scored on them; the scores go into model.json
@@ -8,6 +8,10 @@ and to stdout; then the same configuration is refit on every row and saved.
 dropout and their blend by grouped cross-validation on the training rows only; the table of
 candidates is printed and stored as MODEL/candidates.csv. `--model dnn` trains exactly the
 paper's network. Floors and buildings in the rows sidecar (`<stem>.rows.csv`) are learned too.
+
+Several CSVs (surveys of one floor in one frame) are one dataset: the union of their APs, each
+CSV's rows a session named after it (`a/run2` and `b/run2` for two of one name); `--split session`
+holds out whole surveys, `--test-session NAME` (repeatable) the ones named.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pipeline.options import (
     TrainConfig,
 )
 from pipeline.outputs import guard_outputs
+from pipeline.text import sanitize_for_terminal
 from tui.commands.common import rich_progress
 from tui.jsonout import print_json
 
@@ -52,14 +57,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = TrainConfig()
     p = subparsers.add_parser(
         "train",
-        help="train a localisation model (auto, paper DNN, KNN, WKNN) from a CSV",
+        help="train a localisation model (auto, paper DNN, KNN, WKNN) from CSV(s)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "csv",
+        nargs="+",
         help="fingerprint CSV (Timestamp,X_Pos,Y_Pos,<BSSIDs>; `wifi-survey import` "
-        "turns a public dataset into one)",
+        "turns a public dataset into one); several: merged, one session each",
     )
     p.add_argument(
         "-o", "--output", required=True, help="model directory to write (must not exist, see --force)"
@@ -74,9 +80,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--split",
         choices=SPLITS,
-        default=DEFAULT_SPLIT,
+        default=None,
         help="held-out rows: whole spatial blocks (default), locations, sessions, or random rows "
         "(the paper's; optimistic: near-duplicate scans on both sides)",
+    )
+    p.add_argument(
+        "--test-session",
+        action="append",
+        metavar="NAME",
+        help="hold out this survey (a session: a CSV's name, or a bag's in a merged export); "
+        "repeatable; implies --split session",
     )
     p.add_argument(
         "--test-fraction",
@@ -154,12 +167,23 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return cfg
 
 
+def held_out_split(args: argparse.Namespace) -> str:
+    """The split kind: --split, else session with --test-session, else the default (blocks)."""
+    if args.test_session and args.split not in (None, "session"):
+        raise InputError(f"--test-session holds out whole sessions: it cannot go with --split {args.split}")
+    if args.test_session and any(not name.strip() for name in args.test_session):
+        raise InputError("--test-session needs a session name")
+    return args.split or ("session" if args.test_session else DEFAULT_SPLIT)
+
+
 def split_line(split: dict[str, Any]) -> str:
     """How the held-out rows were chosen, with the optimistic label where it applies."""
     kind = split["kind"]
     groups = (
         f", {split['test_groups']} of {split['groups']} {kind} groups held out" if "groups" in split else ""
     )
+    if split.get("test_sessions"):
+        groups += " (" + ", ".join(sanitize_for_terminal(n, max_len=60) for n in split["test_sessions"]) + ")"
     warn = " — OPTIMISTIC: near-duplicate scans on both sides" if kind in OPTIMISTIC_SPLITS else ""
     return f"{split['train']} training / {split['test']} held-out rows, {kind} split{groups}{warn}"
 
@@ -174,6 +198,12 @@ def metrics_lines(result: dict[str, Any]) -> list[str]:
                 f"  {label:17s} n={m['n']}  RMSE {m['rmse']:.3f} m  MAE {m['mae']:.3f} m  "
                 f"mean {m['mean']:.3f}  median {m['median']:.3f}  P75 {m['p75']:.3f}  P95 {m['p95']:.3f} m"
             )
+    for name, m in (result.get("sessions") or {}).items():
+        for key, label in (("vs_labels", "positions"), ("vs_truth", "true pose")):
+            if key in m:
+                v = m[key]
+                lines.append(f"  session {sanitize_for_terminal(name, max_len=40)} vs {label}: n={v['n']}  "
+                             f"mean {v['mean']:.3f}  median {v['median']:.3f}  P95 {v['p95']:.3f} m")
     p = result.get("places")
     if p:
         hits = [
@@ -248,7 +278,7 @@ def print_report(report: dict[str, Any], out: Any = None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.dataset import read_dataset
+    from pipeline.dataset import read_datasets
     from pipeline.evaluate import truth_from_extras
     from pipeline.fingerprints import rows_path
     from pipeline.modeldir import check_replaceable, save
@@ -259,17 +289,19 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--test-fraction must be in [0, 1), got {args.test_fraction}")
     if not 1 <= args.seeds <= 100:
         raise InputError(f"--seeds must be between 1 and 100, got {args.seeds}")
-    guard_outputs(directories=[args.output], inputs=[args.csv, rows_path(args.csv)])
+    split = held_out_split(args)
+    guard_outputs(directories=[args.output], inputs=[*args.csv, *map(rows_path, args.csv)])
     if Path(args.output).exists() and not args.force:
         raise InputError(f"model directory exists: {args.output} (use --force to replace it)")
     check_replaceable(args.output)  # before the training, not after it
-    table = read_dataset(args.csv)
+    table = read_datasets(args.csv)
     truth = truth_from_extras(table)
     with rich_progress(enabled=not args.json) as progress:
         result = run_training(
             table,
             config,
-            split_kind=args.split,
+            split_kind=split,
+            test_sessions=args.test_session,
             test_fraction=args.test_fraction,
             block_m=args.block_size,
             truth=truth,
@@ -278,7 +310,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
         )
     loc = result.localizer
-    loc.meta["source_csv"] = str(Path(args.csv).resolve())
+    sources = [str(Path(c).resolve()) for c in args.csv]
+    loc.meta.update({"source_csv": sources[0]} if len(sources) == 1 else {"source_csvs": sources})
     save(loc, args.output)
     report = {"model_dir": str(args.output), **result.report}
     if args.json:

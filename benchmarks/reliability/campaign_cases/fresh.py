@@ -951,7 +951,8 @@ def _recorded(mdir: Path, name: str) -> Check:
         if problem:
             return problem
         metrics = d.get("metrics", {})
-        if name not in metrics:
+        # `--record` keys by the CSV's name and the data's hash (fp.csv@1a2b3c4d), --record-as by NAME
+        if not any(key == name or key.startswith(f"{name}@") for key in metrics):
             return f"model.json metrics has {sorted(metrics)}, not {name!r}"
         if "holdout" not in metrics:
             return "recording removed the training's holdout metrics"

@@ -7,8 +7,8 @@ the control-loop thread needs (the robot must drive smoothly while a model train
 thread only relays the child's progress (coalesced into UI messages) and terminates the child
 when the operator cancels.
 
-Paths, one layout per survey: `<bag>` → `<bag>-dataset/<bag>.csv` (+ the exporter's `aps.csv`,
-`survey.json`, `<bag>.rows.csv`) → `<bag>-dataset/model/`.
+Paths, one layout per survey: `<bag>` → `<bag>-dataset/<bag>.csv` (+ the exporter's `<bag>.aps.csv`,
+`<bag>.survey.json`, `<bag>.rows.csv`) → `<bag>-dataset/model/`.
 """
 
 from __future__ import annotations
@@ -218,7 +218,7 @@ def run_in_process(task: str, kwargs: dict[str, Any], progress: Progress | None 
 
 
 def dataset_dir_for(bag: Path, out_dir: Path | None = None) -> Path:
-    """`<bag>-dataset/` beside the bag (the exporter's sidecars have fixed names: one dir per survey)."""
+    """`<bag>-dataset/` beside the bag: one dir per survey, holding its dataset and its model."""
     bag = Path(bag)
     return (Path(out_dir) if out_dir else bag.parent) / f"{bag.name}-dataset"
 
@@ -233,7 +233,7 @@ def model_path_for(csv: Path) -> Path:
 
 def run_export(bag: Path, config: Config, *, out_dir: Path | None = None, method: str = "interp",
                progress: Progress | None = None) -> TaskResult:
-    """Bag → fingerprint CSV (+ aps.csv, survey.json) with the pipeline's exporter.
+    """Bag → fingerprint CSV (+ its aps.csv, survey.json, rows.csv) with the pipeline's exporter.
 
     Re-exporting the same bag overwrites its dataset (same source, same files).
     """

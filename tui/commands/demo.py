@@ -2,7 +2,7 @@
 
 1. a simulated autopilot survey of the office (`simulate`'s engine) → `bag/`;
 2. the three alignment methods scored against the simulator's true pose; the `interp` table
-   exported → `survey.csv` (+ aps.csv, survey.json, survey.rows.csv with the true positions);
+   exported → `survey.csv` (+ survey.aps.csv, survey.survey.json, survey.rows.csv with the true positions);
 3. DNN, KNN and WKNN on identical random and spatially blocked splits → `models/`, evaluated
    against the CSV's positions and the true pose; the random-split models also on a second
    visit (`visit2/bag` → `visit2/visit2.csv`: another simulator seed, so new scan noise and wheel slip
@@ -171,7 +171,7 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
 
     step("second visit: another simulated survey (new seed) scored as a held-out run")
     visit_cfg = replace_section(config, "sim", seed=seed + 100)
-    visit_dir = out / "visit2"  # the export's aps.csv/survey.json have fixed names: own directory
+    visit_dir = out / "visit2"  # its bag and dataset
     headless_survey(visit_cfg, min(duration_s, 20.0 if fast else VISIT_S), visit_dir / "bag", world=world,
                     start_ns=start_ns + round(duration_s * 1e9))
     visit = export_bag(visit_dir / "bag", visit_dir / "visit2.csv")

@@ -47,9 +47,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _ssid(csv_path: Path, bssid: str) -> str:
-    """The SSID from the export's aps.csv beside the CSV, if there is one."""
-    aps = csv_path.with_name("aps.csv")
-    if not aps.is_file():
+    """The SSID from the export's aps.csv beside the CSV (`NAME.aps.csv`, or an older export's
+    `aps.csv`), if there is one."""
+    from pipeline.dataset import find_sidecar
+
+    aps = find_sidecar(csv_path, "aps")
+    if aps is None:
         return ""
     import pandas as pd
 
@@ -120,12 +123,13 @@ def _line(info: dict[str, Any], cell: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
 
-    from pipeline.fingerprints import read_csv
+    from pipeline.fingerprints import LEGACY_SIDECAR_NAMES, read_csv, sidecar_path
     from pipeline.heatmap import ap_counts, resolve_ap
     from pipeline.slam.mapio import map_files
 
     csv = Path(args.csv)
-    inputs = [csv, csv.with_name("aps.csv"), *(map_files(args.map) if args.map else [])]
+    aps = [sidecar_path(csv, "aps"), csv.with_name(LEGACY_SIDECAR_NAMES["aps"])]  # read for the SSID
+    inputs = [csv, *aps, *(map_files(args.map) if args.map else [])]
     (out,) = guard_outputs([args.output], inputs=inputs)
     table = read_csv(csv)
     jobs = floor_jobs(table, csv, out, args.floor)

@@ -85,15 +85,19 @@ def test_links_to_a_bag_file_are_the_bag_file(inputs, tmp_path: Path, capsys) ->
 
 
 @pytest.mark.parametrize("name", ["aps.csv", "survey.json"])
-def test_export_csv_may_not_be_one_of_its_own_sidecars(inputs, tmp_path: Path, capsys, name: str) -> None:
-    line = refused(["export", str(inputs["bag"]), "-o", str(tmp_path / name)], capsys)
-    assert "two outputs of this command are the same file" in line
-    assert not (tmp_path / name).exists()
+def test_export_csv_named_like_an_old_sidecar(inputs, tmp_path: Path, name: str) -> None:
+    """The sidecars are named after the CSV (issue 12): a CSV named aps.csv has its own
+    (aps.aps.csv, …), never the same file (with the old fixed names it was refused)."""
+    assert main(["export", str(inputs["bag"]), "-o", str(tmp_path / name)]) == 0
+    stem = Path(name).stem
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [name, f"{stem}.aps.csv", f"{stem}.rows.csv", f"{stem}.survey.json"])
+    assert tmp_path.joinpath(name).read_text().startswith("Timestamp,X_Pos,Y_Pos,")
 
 
 def test_outputs_onto_csv_inputs_are_refused(inputs, tmp_path: Path, capsys) -> None:
     d = shutil.copytree(inputs["csv"].parent, tmp_path / "export")
-    csv, aps, rows = d / "fp.csv", d / "aps.csv", d / "fp.rows.csv"
+    csv, aps, rows = d / "fp.csv", d / "fp.aps.csv", d / "fp.rows.csv"
     refused(["heatmap", str(csv), "-o", str(csv), "--force"], capsys, d)
     refused(["heatmap", str(csv), "-o", str(aps), "--force"], capsys, d)  # read for the SSID
     refused(["train", str(csv), "-o", str(csv), "--model", "knn"], capsys, d)

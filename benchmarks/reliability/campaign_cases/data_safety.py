@@ -189,14 +189,17 @@ def cases(ws: Workspace) -> list[Case]:
              setup=_copy(ws, bag, "data_safety/linked", symlinked)),
         Case("export_via_hardlink_to_db3", ["export", str(hard_bag), "-o", str(o / "db_link.csv"), "--force"],
              setup=_copy(ws, bag, "data_safety/hardlinked", hardlinked)),
-        Case("export_csv_named_like_aps_sidecar", ["export", str(bag), "-o", str(o / "sc/aps.csv")]),
-        Case("export_csv_named_like_survey_json", ["export", str(bag), "-o", str(o / "sc/survey.json")]),
+        # the sidecars are named after the CSV (issue 12): aps.csv is a CSV name like any other
+        Case("export_csv_named_like_aps_sidecar", ["export", str(bag), "-o", str(o / "sc/aps.csv")],
+             expect="ok", outputs=[o / "sc"]),
+        Case("export_csv_named_like_survey_json", ["export", str(bag), "-o", str(o / "sc2/survey.json")],
+             expect="ok", outputs=[o / "sc2"]),
     ]
     c = o / "csvs"
     out += [
         Case("heatmap_onto_csv", ["heatmap", str(c / "a/fp.csv"), "-o", str(c / "a/fp.csv"), "--force"],
              setup=_copy(ws, csv.parent, "data_safety/csvs/a")),
-        Case("heatmap_onto_aps_beside", ["heatmap", str(c / "b/fp.csv"), "-o", str(c / "b/aps.csv"),
+        Case("heatmap_onto_aps_beside", ["heatmap", str(c / "b/fp.csv"), "-o", str(c / "b/fp.aps.csv"),
                                          "--force"],
              setup=_copy(ws, csv.parent, "data_safety/csvs/b")),
         Case("heatmap_onto_map_image", ["heatmap", str(csv), "--map", str(o / "map/m.yaml"), "-o",

@@ -1467,7 +1467,7 @@ def _export_cases(fx: Fixtures, bags: dict[str, Path]) -> list[Case]:
         exp("bag_with_zero_scans", src=bags["zero_scans"]),
         exp("foreign_talker_bag", src=SHARED_BAGS / "rosbag2_talker_mcap"),
         exp("hostile_ssids_json", src=bags["hostile_ssids"], expect="ok", json_out=True,
-            check=_all(_json(), _aps_clean(d / "hostile_ssids_json" / "aps.csv"))),
+            check=_all(_json(), _aps_clean(d / "hostile_ssids_json" / "fp.aps.csv"))),
     ]
     hashed = d / "hashed" / "fp.csv"
     out.append(Case("export_hash_bssids_leaves_no_bssid",
@@ -1503,12 +1503,17 @@ def _export_cases(fx: Fixtures, bags: dict[str, Path]) -> list[Case]:
         if other.exists():
             shutil.rmtree(other)
         run_cli(["export", str(bags["mcap"]), "-o", str(other / "first.csv")])
-        snap["aps"] = (other / "aps.csv").read_bytes()
+        snap["aps"] = (other / "first.aps.csv").read_bytes()
 
-    out.append(Case("export_beside_another_exports_aps_csv",
-                    ["export", str(bag), "-o", str(other / "second.csv")],
-                    setup=export_other, outputs=[other / "second.csv", other / "second.rows.csv"],
-                    check=_same_bytes(other / "aps.csv", snap, "aps")))
+    # the sidecars are named after the CSV (issue 12): a second export into the folder is valid
+    # and leaves the first one's files as they were
+    second = other / "second.csv"
+    out.append(Case("export_beside_another_exports_aps_csv", ["export", str(bag), "-o", str(second)],
+                    expect="ok", setup=export_other,
+                    outputs=[second, *(second.with_name(f"second{x}") for x in (".rows.csv", ".aps.csv",
+                                                                                ".survey.json"))],
+                    check=_all(_same_bytes(other / "first.aps.csv", snap, "aps"),
+                               _export_consistent(second))))
     ro = fx.path("export_ro/bag")
 
     def make_ro() -> None:
@@ -1573,7 +1578,7 @@ def _export_consistent(fp: Path) -> Check:
             return f"{fp} was not written"
         table = _frame(fp)
         rows = fp.with_name(f"{fp.stem}.rows.csv")
-        survey = fp.with_name("survey.json")
+        survey = fp.with_name(f"{fp.stem}.survey.json")
         if len(table) == 0:
             return "an export with no reference point"
         if not rows.is_file() or len(_frame(rows)) != len(table):
@@ -1967,7 +1972,7 @@ def _exports_clean_aps(bag: Path) -> Check:
 
         if DIRTY.search(r.stdout) or DIRTY.search(r.stderr):
             return "export of the hostile-SSID world's bag dirtied the terminal"
-        return _aps_clean(res.with_name("aps.csv"))(r)
+        return _aps_clean(res.with_name("fp.aps.csv"))(r)
     return check
 
 

@@ -99,11 +99,11 @@ def _draw(args: argparse.Namespace, table: FingerprintTable, out: Path, bssid: s
         render_locations(table, out, cell=args.cell, occupancy=args.map, label=label)
         return {"png": str(out), "kind": "locations", "samples": len(table)}
     bssid = resolve_ap(table, bssid)
-    grid = render_heatmap(table, out, bssid, cell=args.cell, occupancy=args.map,
-                          ssid=_ssid(Path(args.csv), bssid), label=label)
+    ssid = _ssid(Path(args.csv), bssid)
+    grid = render_heatmap(table, out, bssid, cell=args.cell, occupancy=args.map, ssid=ssid, label=label)
     sampled = ~np.isnan(grid.mean)
     return {
-        "png": str(out), "kind": "heatmap", "bssid": grid.bssid, "cell_m": args.cell,
+        "png": str(out), "kind": "heatmap", "bssid": grid.bssid, "ssid": ssid, "cell_m": args.cell,
         "cells_sampled": int(sampled.sum()), "samples": int(grid.count.sum()),
         "rssi_min": float(grid.mean[sampled].min()) if sampled.any() else None,
         "rssi_max": float(grid.mean[sampled].max()) if sampled.any() else None,

@@ -112,8 +112,8 @@ def session_names(paths: Sequence[str | Path]) -> list[str]:
     seen: dict[Path, str] = {}
     for given, p in zip(paths, full, strict=True):
         if p in seen:
-            raise InputError(f"{sanitize_for_terminal(str(given))} is given twice (as "
-                             f"{sanitize_for_terminal(seen[p])}): each survey once")
+            also = "" if seen[p] == str(given) else f" (also as {sanitize_for_terminal(seen[p])})"
+            raise InputError(f"{sanitize_for_terminal(str(given))} is given twice{also}: each survey once")
         seen[p] = str(given)
     parts = [(*p.parent.parts, _bare_name(p)) for p in full]
     depth = [1] * len(parts)

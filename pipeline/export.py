@@ -428,9 +428,10 @@ def export_bags(
             parts.append(read_session(bag, method, pose_source, max_gap_s=max_gap_s, cell=cell,
                                       scan_time=scan_time))
         except InputError as exc:
-            if len(bag_paths) == 1:
+            shown = sanitize_for_terminal(str(bag))
+            if len(bag_paths) == 1 or shown in str(exc):
                 raise
-            raise InputError(f"{sanitize_for_terminal(str(bag))}: {exc}") from None
+            raise InputError(f"{shown}: {exc}") from None  # which of the bags
     return write_export(parts, names, paths, cell=cell, hash_bssids=hash_bssids, salt=salt)
 
 

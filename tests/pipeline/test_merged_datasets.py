@@ -109,8 +109,13 @@ def test_export_of_several_bags_refuses_one_twice_and_names_the_bad_one(bags: li
                                                                         ) -> None:
     with pytest.raises(InputError, match="is given twice"):
         export_bags([bags[0], bags[0]], tmp_path / "x.csv")
-    with pytest.raises(InputError, match=r"^\S*missing: no such bag"):
+    with pytest.raises(InputError, match=r"^no such bag: \S*missing$"):  # it names the bag already
         export_bags([bags[0], tmp_path / "missing"], tmp_path / "x.csv")
+    noposes = bf.write_bag(tmp_path / "noposes", bf.make_survey(3.0), topics=["/wifi/scan"])
+    with pytest.raises(InputError, match=r"noposes has no usable pose source"):  # which of the bags
+        export_bags([bags[0], noposes], tmp_path / "x.csv")
+    with pytest.raises(InputError, match=r"^\S*mon/bag: no WiFi scan"):  # an alignment's error: prefixed
+        export_bags(bags, tmp_path / "x.csv", max_gap_s=1e-9)
     assert not (tmp_path / "x.csv").exists()
 
 

@@ -3,7 +3,8 @@
 From the CLI, as a user would (`wifi-survey export/train/evaluate` in this process): the bags are
 exported one CSV each and as one merged CSV; then
 
-- **blocked**: `train merged.csv` (the default split: whole 1 m blocks of all sessions held out);
+- **blocked**: `train merged.csv --no-refit` (the default split: whole 1 m blocks of all sessions
+  held out; the score is the same with or without the refit);
 - **session k**: `train <the other CSVs> -o M` and `evaluate M <session k>.csv` — a survey the
   model never saw, for every k (each session once the test survey);
 
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         survey = run_json("export", *args.bags, "-o", str(merged), "--force")
         table = [["split", "train rows", "test rows", "mean m", "median m", "P95 m"]]
         model = ("--force", "--model", args.model)
-        blocked = run_json("train", str(merged), "-o", str(work / "m_block"), *model)
+        blocked = run_json("train", str(merged), "-o", str(work / "m_block"), *model, "--no-refit")
         table.append(row("blocked (all sessions)", blocked["split"]["train"], blocked["holdout"]))
         for k, test in enumerate(csvs):
             train = [str(c) for j, c in enumerate(csvs) if j != k]

@@ -92,7 +92,7 @@ def cases(ws: Workspace) -> list[Case]:
     if not bag_b.exists():
         _must(["simulate", "--duration", "15", "--seed", "4", "--start-time", "2026-01-02T09:00:00Z",
                "--out", str(bag_b)])
-    a, b = root / "valid" / "A.csv", root / "valid" / "B.csv"
+    a, b = root / "valid" / "A" / "A.csv", root / "valid" / "B" / "B.csv"  # own folders: old exports too
     for bag, csv in ((bag_a, a), (bag_b, b)):
         if not csv.exists():
             _must(["export", str(bag), "-o", str(csv)])
@@ -158,17 +158,18 @@ def cases(ws: Workspace) -> list[Case]:
              outputs=[o / "am"], check=_absent(o / "am" / "am.csv", o / "am" / "am.aps.csv")),
     ]
     folder = o / "folder"
+    first: list[Path] = []
 
     def first_export() -> None:
         if folder.exists():
             shutil.rmtree(folder)
         _must(["export", str(bag_a), "-o", str(folder / "first.csv")])
-        for name in ("first.csv", "first.aps.csv", "first.survey.json", "first.rows.csv"):
-            snap[str(folder / name)] = (folder / name).read_bytes()
+        first[:] = sorted(folder.iterdir())  # whatever the first export wrote
+        for path in first:
+            snap[str(path)] = path.read_bytes()
 
     def first_untouched(run: Run) -> str | None:
-        changed = [n for n in ("first.csv", "first.aps.csv", "first.survey.json", "first.rows.csv")
-                   if (folder / n).read_bytes() != snap[str(folder / n)]]
+        changed = [p.name for p in first if p.read_bytes() != snap[str(p)]]
         if changed:
             return f"the first export's {', '.join(changed)} changed"
         return None if _rows(folder / "second.csv") == n_b else "second.csv has the wrong rows"
@@ -183,8 +184,9 @@ def cases(ws: Workspace) -> list[Case]:
         if old.exists():
             shutil.rmtree(old)
         _must(["export", str(bag_a), "-o", str(old / "fp.csv")])
-        (old / "fp.aps.csv").rename(old / "aps.csv")
-        (old / "fp.survey.json").rename(old / "survey.json")
+        for kind, legacy in (("aps.csv", "aps.csv"), ("survey.json", "survey.json")):
+            if (old / f"fp.{kind}").exists():
+                (old / f"fp.{kind}").rename(old / legacy)
         aps = (old / "aps.csv").read_text(encoding="utf-8").splitlines()  # the first AP renamed
         aps[1] = ",".join([aps[1].split(",")[0], "Old Layout SSID", *aps[1].split(",")[2:]])
         (old / "aps.csv").write_text("\n".join(aps) + "\n", encoding="utf-8")

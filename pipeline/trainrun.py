@@ -34,6 +34,7 @@ from pipeline.text import sanitize_for_terminal
 from pipeline.train import EpochCallback, Progress, TrainConfig, train_localizer
 
 REFIT_MAX_ROWS = 8000
+SESSIONS_LISTED = 20  # an error naming a wrong --test-session lists at most this many sessions
 
 
 @dataclass
@@ -161,7 +162,8 @@ def session_holdout(table: FingerprintTable, names: Sequence[str]) -> Split:
                          "an export of several bags (this data has no session column)")
     sessions = table.extras[SESSION_COLUMN].astype(str).to_numpy()
     known = list(dict.fromkeys(sessions.tolist()))
-    listed = ", ".join(sanitize_for_terminal(k, max_len=60) for k in known[:20])
+    listed = ", ".join(sanitize_for_terminal(k, max_len=60) for k in known[:SESSIONS_LISTED])
+    listed += f", … {len(known) - SESSIONS_LISTED} more" if len(known) > SESSIONS_LISTED else ""
     for name in names:
         if name not in known:
             raise InputError(f"no session '{sanitize_for_terminal(name, max_len=60)}' in the data "

@@ -71,6 +71,8 @@ def run_training(
     if refit is None:
         refit = len(table) <= REFIT_MAX_ROWS
     fixed = session_holdout(table, test_sessions) if test_sessions else None
+    if split_kind == "session" and fixed is None and test_fraction > 0:
+        _check_several_sessions(table)
     experiments: list[Experiment] = []
     skipped = ""
     for i in range(seeds):
@@ -173,6 +175,18 @@ def session_holdout(table: FingerprintTable, names: Sequence[str]) -> Split:
         raise InputError(f"--test-session names every session ({listed}): none is left to train on")
     _, labels = np.unique(sessions, return_inverse=True)
     return Split("session", np.flatnonzero(~test), np.flatnonzero(test), labels.reshape(-1).astype(np.int64))
+
+
+def _check_several_sessions(table: FingerprintTable) -> None:
+    """A session split asked of one survey cannot hold anything out: refused rather than trained
+    on everything without a score (as a one-block survey is: there, the split is the default)."""
+    if SESSION_COLUMN not in table.extras.columns:
+        return  # the split's own error names the missing column
+    sessions = table.extras[SESSION_COLUMN].astype(str).unique()
+    if len(sessions) == 1:
+        raise InputError(f"--split session needs two surveys or more: all {len(table)} rows are session "
+                         f"'{sanitize_for_terminal(sessions[0], max_len=60)}' (train on several CSVs, or on "
+                         "an export of several bags)")
 
 
 def describe_split(split: Split, table: FingerprintTable) -> dict[str, Any]:

@@ -103,6 +103,9 @@ def test_test_session_mistakes_are_one_line(surveys: dict[str, Path], tmp_path: 
     assert "--test-session holds out whole sessions: it cannot go with --split block" in line
     line = one_line_error(capsys, "train", surveys["c"], "-o", tmp_path / "m", "--test-session", "c")
     assert "--test-session names every session (c): none is left to train on" in line
+    line = one_line_error(capsys, "train", surveys["c"], "-o", tmp_path / "m", "--split", "session")
+    rows = len(read_csv(surveys["c"]))
+    assert f"--split session needs two surveys or more: all {rows} rows are session 'c'" in line
     line = one_line_error(capsys, "train", surveys["a"], surveys["a"], "-o", tmp_path / "m")
     assert "is given twice" in line
     assert not (tmp_path / "m").exists()

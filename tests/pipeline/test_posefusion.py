@@ -143,7 +143,7 @@ def test_amcl_and_odom_export_with_no_options_matches_the_hand_fusion(
     assert rows["t_ns"].tolist() == t_ref[kept].tolist()
     err = np.hypot(csv["X_Pos"] - xy_ref[kept, 0], csv["Y_Pos"] - xy_ref[kept, 1])
     assert err.max() < 0.02  # the bound; in fact ~1e-4 m (the CSV's 4 decimals and interpolation)
-    sj = json.loads((tmp_path / "survey.json").read_text())
+    sj = json.loads((tmp_path / "fp.survey.json").read_text())
     assert (sj["pose_source"], sj["pose_frame"]) == ("fused(topic:/amcl_pose, tf-odom)", "map")
     assert sj["pose_source_choice"] == (
         "fused(topic:/amcl_pose, tf-odom) (25 Hz in map): topic:/amcl_pose is a sparse map pose (0.5 Hz), "

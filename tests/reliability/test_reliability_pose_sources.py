@@ -47,5 +47,5 @@ def test_json_says_which_pose_source_and_why(bags: dict[str, Path], tmp_path: Pa
     assert re.fullmatch(r"fused\(topic:/amcl_pose, tf-odom\) \(25 Hz in map\): topic:/amcl_pose is a sparse "
                         r"map pose \(0\.5\d? Hz\), fused with the dense odometry tf-odom \(25 Hz\)",
                         s["pose_source_choice"]), s["pose_source_choice"]
-    on_disk = json.loads((tmp_path / "survey.json").read_text())
+    on_disk = json.loads((tmp_path / "fp.survey.json").read_text())
     assert on_disk["pose_source_choice"] == s["pose_source_choice"]

@@ -57,7 +57,7 @@ def _no_seen(path: Path) -> None:
 
 def _fused_export(csv: Path, source: str = "fused(topic:/amcl_pose, tf-odom)") -> object:
     def check(run: Run) -> str | None:
-        s = json.loads(csv.with_name("survey.json").read_text())
+        s = json.loads(csv.with_name(csv.stem + ".survey.json").read_text())
         if s["pose_source"] != source or s["pose_frame"] != "map":
             return f"pose source {s['pose_source']} in {s['pose_frame']}, expected {source} in map"
         if s["ground_truth"]["err_mean_m"] > 0.03:
@@ -79,7 +79,7 @@ def _says(*words: str) -> object:
 
 def _wide_gap(csv: Path) -> object:
     def check(run: Run) -> str | None:
-        s = json.loads(csv.with_name("survey.json").read_text())
+        s = json.loads(csv.with_name(csv.stem + ".survey.json").read_text())
         return None if s["scans_dropped"].get("pose_gap", 0) == 0 and s["rp_count"] >= 35 else \
             f"{s['rp_count']} rows, dropped {s['scans_dropped']}"
     return check

@@ -140,3 +140,13 @@ def test_locate_live_track_in_simulator(demo_dir, capsys) -> None:
     assert lines[-1]["track_spread_m"] < lines[0]["track_spread_m"] + 1.0
     assert main(["locate", str(model), "--live", "--track", "--count", "3", "--particles", "300"]) == 0
     assert "; tracked: mean" in capsys.readouterr().out
+
+
+def test_locate_track_png_never_overwrites_an_input(demo_dir, capsys) -> None:
+    model = demo_dir / "models" / "wknn_block"
+    before = (model / "model.json").read_bytes()
+    assert main(["locate", str(model), "--bag", str(demo_dir / "visit2" / "bag"), "--track",
+                 "--png", str(model / "model.json")]) == 2
+    assert "model.json" in capsys.readouterr().err and (model / "model.json").read_bytes() == before
+    assert main(["locate", str(model), "--bag", str(demo_dir / "visit2" / "bag"), "--png", "x.png"]) == 2
+    assert "--png draws a track: it needs --track" in capsys.readouterr().err

@@ -395,6 +395,16 @@ def run(args: argparse.Namespace) -> int:
 
     if args.count is not None and args.count < 1:
         raise InputError(f"--count must be >= 1, got {args.count}")
+    if args.png is not None:
+        if not args.track:
+            raise InputError("--png draws a track: it needs --track")
+        from pathlib import Path
+
+        from pipeline.outputs import guard_outputs
+
+        model = Path(args.model)
+        model_files = sorted(model.iterdir()) if model.is_dir() else []
+        guard_outputs([args.png], inputs=[args.map, *model_files], bags=[args.bag])
     localizer = load(args.model)
     if args.track and args.bag:
         tracked, report = track_bag(localizer, args)

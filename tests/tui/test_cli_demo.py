@@ -150,3 +150,21 @@ def test_locate_track_png_never_overwrites_an_input(demo_dir, capsys) -> None:
     assert "model.json" in capsys.readouterr().err and (model / "model.json").read_bytes() == before
     assert main(["locate", str(model), "--bag", str(demo_dir / "visit2" / "bag"), "--png", "x.png"]) == 2
     assert "--png draws a track: it needs --track" in capsys.readouterr().err
+
+
+def test_evaluate_track_scores_single_tracked_and_smoothed_side_by_side(demo_dir, capsys) -> None:
+    model, bag = demo_dir / "models" / "wknn_block", demo_dir / "visit2" / "bag"
+    capsys.readouterr()
+    assert main(["locate", str(model), "--bag", str(bag), "--track", "--json", "--particles", "400"]) == 0
+    located = json.loads(capsys.readouterr().out.splitlines()[-1])["summary"]
+    assert main(["evaluate", str(model), "--track", str(bag), "--json", "--particles", "400"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["bag"] == str(bag) and report["errors"] == located["errors"]  # the same track, seeded
+    assert main(["evaluate", str(model), "--track", str(bag), "--particles", "400"]) == 0
+    out = capsys.readouterr().out
+    for name in ("single-scan", "tracked", "smoothed"):
+        assert f"  {name}" in out
+    assert main(["evaluate", str(model), str(demo_dir / "survey.csv"), "--track", str(bag)]) == 2
+    assert "give no CSV, --plots or --record with it" in capsys.readouterr().err
+    assert main(["evaluate", str(model)]) == 2
+    assert "give the CSV(s) to evaluate on (or --track BAG)" in capsys.readouterr().err

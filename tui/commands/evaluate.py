@@ -12,6 +12,11 @@ union of their APs, one session per CSV, each session also scored on its own).
 (`run2.csv@3f09a1c2`; `a.csv+b.csv@…` for several), or `--record-as NAME`, with the CSVs' paths and
 the data's full hash: two different CSVs of one name get two entries, and an earlier result is
 never replaced (recording the same data again is refused).
+
+`--track BAG` scores a track instead (docs/tracking.md): the bag's scans filtered over time on
+`--map` (with the bag's odometry unless `--no-odometry`), single-scan, tracked and smoothed errors
+side by side against the simulator's ground truth or the bag's own poses (`locate --track --bag`
+prints the same per scan).
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.options import PAPER_MAE_M
+from pipeline.errors import InputError
+from pipeline.options import PAPER_MAE_M, TRACK_PARTICLES
 from pipeline.outputs import guard_outputs, output_path
 from pipeline.text import sanitize_for_terminal
 from tui.commands.train import metrics_lines
@@ -36,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("model", help="model directory (from `wifi-survey train`)")
-    p.add_argument("csv", nargs="+", help="fingerprint CSV to evaluate on (held-out set); several: merged")
+    p.add_argument("csv", nargs="*", help="fingerprint CSV to evaluate on (held-out set); several: merged")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument(
         "--plots",
@@ -51,17 +57,45 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--record-as", metavar="NAME", help="the name to record the metrics under (implies --record)"
     )
+    trk = p.add_argument_group("a track (instead of CSVs)")
+    trk.add_argument("--track", metavar="BAG", help="score a track of this bag's scans (see above)")
+    trk.add_argument("--map", metavar="MAP.yaml", help="occupancy map for the track (see locate --help)")
+    trk.add_argument("--no-odometry", action="store_true", help="the track ignores odometry (random walk)")
+    trk.add_argument("--particles", type=int, default=TRACK_PARTICLES,
+                     help=f"particles (default: {TRACK_PARTICLES})")
+    trk.add_argument("--png", metavar="FILE", help="a PNG of the track on the map")
     p.set_defaults(run=run)
+
+
+def run_track(args: argparse.Namespace) -> int:
+    """`evaluate MODEL --track BAG`: the track's summary (errors side by side)."""
+    from tui.commands.locate import check_png, track_bag, track_summary
+
+    if args.csv or args.plots or args.record or args.record_as is not None:
+        raise InputError("--track scores a bag's track: give no CSV, --plots or --record with it")
+    from pipeline.modeldir import load
+
+    check_png(args.png, args.model, args.map, args.track)
+    localizer = load(args.model)
+    _, report = track_bag(localizer, argparse.Namespace(**{**vars(args), "bag": args.track, "count": None}))
+    if args.json:
+        print_json({"model_dir": str(args.model), "bag": str(args.track), **report})
+    else:
+        print(track_summary(report))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.dataset import read_datasets
-    from pipeline.errors import InputError
     from pipeline.evaluate import evaluate, truth_from_extras
     from pipeline.fingerprints import rows_path
     from pipeline.modeldir import load, update_metrics
     from pipeline.plots import plot_error_cdf, plot_predictions_by_floor
 
+    if args.track is not None:
+        return run_track(args)
+    if not args.csv:
+        raise InputError("give the CSV(s) to evaluate on (or --track BAG)")
     if args.record_as is not None and not args.record_as.strip():
         raise InputError("--record-as needs a name")
     if args.plots is not None:

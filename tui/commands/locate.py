@@ -390,21 +390,27 @@ def _advance(sim: Any, session: Any, realtime: bool) -> None:
         time.sleep(max(0.0, 0.1 - (time.monotonic() - start)))
 
 
+def check_png(png: str | None, model: str, map_yaml: str | None, bag: str | None) -> None:
+    """A track's PNG may not be the model's, the map's or the bag's files (one line, exit 2)."""
+    if png is None:
+        return
+    from pathlib import Path
+
+    from pipeline.outputs import guard_outputs
+
+    model_dir = Path(model)
+    model_files = sorted(model_dir.iterdir()) if model_dir.is_dir() else []
+    guard_outputs([png], inputs=[map_yaml, *model_files], bags=[bag])
+
+
 def run(args: argparse.Namespace) -> int:
     from pipeline.modeldir import load  # torch: only when locating
 
     if args.count is not None and args.count < 1:
         raise InputError(f"--count must be >= 1, got {args.count}")
-    if args.png is not None:
-        if not args.track:
-            raise InputError("--png draws a track: it needs --track")
-        from pathlib import Path
-
-        from pipeline.outputs import guard_outputs
-
-        model = Path(args.model)
-        model_files = sorted(model.iterdir()) if model.is_dir() else []
-        guard_outputs([args.png], inputs=[args.map, *model_files], bags=[args.bag])
+    if args.png is not None and not args.track:
+        raise InputError("--png draws a track: it needs --track")
+    check_png(args.png, args.model, args.map, args.bag)
     localizer = load(args.model)
     if args.track and args.bag:
         tracked, report = track_bag(localizer, args)

@@ -144,8 +144,8 @@ def main() -> None:
                 krow[f"{key}_recovery"] = rec
             rows.append(krow)
     print()
-    print("| set | scans | single-scan (m) | tracked, odometry | smoothed, odometry | tracked, random walk | "
-          "smoothed, random walk | in a wall | CPU ms/scan filter odo / walk (+ observation) |")
+    print("| set | scans | single-scan (m) | tracked, odometry | smoothed, odometry | tracked, no odometry | "
+          "smoothed, no odometry | in a wall | CPU ms/scan filter odo / walk (+ observation) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         def cell(key: str, r: dict[str, Any] = r) -> str:
@@ -157,7 +157,7 @@ def main() -> None:
     for r in rows:
         if "odom_recovery" in r:
             print(f"\nkidnapping: scans to recover (error < {RECOVERED_M} m for 5 scans), seeds {SEEDS}: "
-                  f"odometry {r['odom_recovery']}, random walk {r['walk_recovery']}")
+                  f"odometry {r['odom_recovery']}, no odometry {r['walk_recovery']}")
     print(f"\nmeans over filter seeds {SEEDS}; work directory {work}")
 
 

@@ -6,7 +6,9 @@ whose particles live on the free space of an occupancy map:
 * **Motion.** With odometry (a robot's wheel odometry or any pose in its own frame), every particle
   carries a heading and applies the odometry increment expressed in the robot's frame, with noise
   growing with the distance travelled; the unknown rotation between the odometry's frame and the
-  map is what the headings resolve. Without odometry, a random walk with a speed limit.
+  map is what the headings resolve. Without odometry, a constant-velocity model: every particle
+  keeps most of its velocity from one scan to the next (a robot or a walker moves smoothly),
+  perturbed, with a speed limit; `velocity_keep=0` makes it a plain random walk.
   A particle whose move crosses a wall, or ends outside the free space, is dropped.
 * **Observation.** The trained model's single-scan estimate, as a Gaussian of the model's own
   held-out error around it, mixed with a small uniform term (a scan that is metres off cannot veto
@@ -43,8 +45,10 @@ class TrackConfig:
     particles: int = TRACK_PARTICLES
     sigma_m: float = 1.5  # observation: std of the single-scan estimate's error (per axis)
     outlier: float = 0.1  # observation: weight of the uniform term
-    walk_mps: float = 0.35  # no odometry: random-walk std per √s
+    walk_mps: float = 0.1  # no odometry: random-walk std per √s (on top of the velocity)
     max_speed_mps: float = 1.5  # no odometry: no faster than this between scans
+    velocity_keep: float = 0.95  # no odometry: share of a particle's velocity kept per second (0: a walk)
+    velocity_noise_mps: float = 0.1  # no odometry, velocity_keep > 0: velocity std added per √s
     odom_noise: float = 0.1  # odometry: std per metre travelled
     odom_noise_m: float = 0.02  # odometry: std per step
     turn_noise_rad: float = 0.03  # odometry: heading std per step
@@ -213,6 +217,7 @@ class TrackPoint:
 class _Step:  # what the backward pass needs of a forward step
     particles: np.ndarray  # (m, 2)
     heading: np.ndarray | None  # (m,)
+    velocity: np.ndarray | None  # (m, 2)
     move: tuple[float, float, float] | None  # odometry increment into this step (robot frame)
     dt: float
 
@@ -227,6 +232,7 @@ class ParticleTracker:
         self.rng = np.random.default_rng(self.config.seed)
         self.xy: np.ndarray | None = None  # (n, 2)
         self.heading: np.ndarray | None = None  # (n,) map-frame heading (with odometry)
+        self.velocity: np.ndarray | None = None  # (n, 2) (no odometry, velocity_keep > 0)
         self.weights = np.full(self.config.particles, 1.0 / self.config.particles)
         self._last_t: float | None = None
         self._last_odom: tuple[float, float, float] | None = None
@@ -272,7 +278,8 @@ class ParticleTracker:
         keep = self.rng.choice(n, min(SMOOTH_PARTICLES, n), p=self.weights)
         assert self.xy is not None
         self.history.append(_Step(self.xy[keep].copy(),
-                                  None if self.heading is None else self.heading[keep].copy(), move, dt))
+                                  None if self.heading is None else self.heading[keep].copy(),
+                                  None if self.velocity is None else self.velocity[keep].copy(), move, dt))
         return point
 
     def _initialise(self, observation: Observation | None, with_heading: bool) -> None:
@@ -282,6 +289,7 @@ class ParticleTracker:
         else:
             self.xy = self.space.sample(n, self.rng)
         self.heading = self.rng.uniform(-math.pi, math.pi, n) if with_heading else None
+        self.velocity = np.zeros((n, 2)) if not with_heading and self.config.velocity_keep > 0 else None
         self.weights = np.full(n, 1.0 / n)
 
     def _around(self, observation: Observation, widen: float, n: int) -> np.ndarray:
@@ -313,6 +321,13 @@ class ParticleTracker:
             length = np.hypot(step[:, 0], step[:, 1])
             limit = cfg.max_speed_mps * max(dt, 1e-3)
             step *= np.minimum(1.0, limit / np.maximum(length, 1e-12))[:, None]
+            if self.velocity is not None:  # a smooth path: the velocity persists, perturbed
+                keep = cfg.velocity_keep ** max(dt, 1e-3)
+                kick = cfg.velocity_noise_mps * math.sqrt(max(dt, 1e-3))
+                v = keep * self.velocity + self.rng.normal(0, kick, (n, 2))
+                speed = np.hypot(v[:, 0], v[:, 1])
+                self.velocity = v * np.minimum(1.0, cfg.max_speed_mps / np.maximum(speed, 1e-12))[:, None]
+                step = step + self.velocity * dt
             new = old + step
         ok = self.space.passable(old, new)
         self.xy = np.where(ok[:, None], new, old)
@@ -334,12 +349,16 @@ class ParticleTracker:
         self.xy = self.xy[idx]
         if self.heading is not None:
             self.heading = self.heading[idx]
+        if self.velocity is not None:
+            self.velocity = self.velocity[idx]
         redrawn = round(min(redraw_share, 0.5) * n)
         if redrawn:
             slots = self.rng.choice(n, redrawn, replace=False)
             self.xy[slots] = self._around(observation, 1.0, redrawn)
             if self.heading is not None:
                 self.heading[slots] = self.rng.uniform(-math.pi, math.pi, redrawn)
+            if self.velocity is not None:
+                self.velocity[slots] = 0.0
         self.weights = np.full(n, 1.0 / n)
         return redrawn
 
@@ -387,6 +406,8 @@ class ParticleTracker:
             sigma = cfg.odom_noise * math.hypot(fwd, side) + cfg.odom_noise_m
         else:
             mean = cur.particles
+            if cur.velocity is not None:
+                mean = mean + self.config.velocity_keep ** max(nxt.dt, 1e-3) * cur.velocity * nxt.dt
             sigma = min(cfg.walk_mps * math.sqrt(max(nxt.dt, 1e-3)), cfg.max_speed_mps * max(nxt.dt, 1e-3))
         # a kernel no narrower than the particles' own spacing (Silverman's rule in 2-D: spread ×
         # m^(-1/6)), or a few hundred particles leave most successors with no likely predecessor

@@ -1,7 +1,7 @@
 """A track of a bag's scans: the inputs a tracker needs, running it, and scoring it.
 
 `track_inputs` reads a bag once: every scan's time, its single-scan estimate by the model, the
-odometry pose at the scan (wheel odometry `/odom`, else tf odom→base_link; none: random walk),
+odometry pose at the scan (wheel odometry `/odom`, else tf odom→base_link; none: constant-velocity motion),
 and the true pose (the simulator's `/sim/ground_truth`) or, failing that, the bag's own map-frame
 poses as the reference. `run_track` filters (and smooths) them; `track_errors` scores a track
 beside the single-scan estimates it was made from.

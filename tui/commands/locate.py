@@ -9,7 +9,7 @@ with the true position and the error. APs the model never saw are ignored; a sca
 is reported as such. `--json` prints one JSON object per scan (JSON lines).
 
 `--track` filters the scans over time (pipeline/tracking.py: a particle filter on the free space
-of `--map`, with the bag's or the robot's odometry when there is some, else a random walk): each
+of `--map`, with the bag's or the robot's odometry when there is some, else a constant-velocity model): each
 line gives the tracked position and its spread beside the single-scan estimate, a bag also the
 smoothed track (the whole bag's evidence), and the summary scores all three against the ground
 truth (simulator) or the bag's own poses. `--png` draws the track on the map.
@@ -125,7 +125,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                      help="occupancy map (map_server YAML, e.g. from `wifi-survey slam`); default: no walls, "
                           f"within {NO_MAP_RADIUS_M:g} m of the survey's positions")
     trk.add_argument("--no-odometry", action="store_true",
-                     help="ignore odometry: a random walk (what a phone would give)")
+                     help="ignore odometry: constant-velocity motion (what a phone would give)")
     trk.add_argument("--particles", type=int, default=TRACK_PARTICLES,
                      help=f"particles (default: {TRACK_PARTICLES})")
     trk.add_argument("--png", metavar="FILE", help="a PNG of the track on the map")
@@ -258,7 +258,7 @@ def format_tracked(e: TrackedEstimate) -> str:
 def track_summary(report: dict[str, Any]) -> str:
     """Tracked, smoothed and single-scan errors side by side, one line each."""
     errors = report["errors"]
-    motion = "odometry" if report["odometry"] else "random walk (no odometry)"
+    motion = "odometry" if report["odometry"] else "no odometry (constant-velocity motion)"
     head = f"track: {motion}, {report['particles']} particles, map {report['map'] or 'none'}"
     if not errors:
         return head + "; no reference poses in the bag: no errors"
@@ -277,7 +277,7 @@ def track_summary(report: dict[str, Any]) -> str:
 
 class LiveTracker:
     """`--live --track`: the filter stepped on every scan as it comes, with the robot's pose
-    (the simulator's survey session) as odometry, else a random walk."""
+    (the simulator's survey session) as odometry, else constant-velocity motion."""
 
     def __init__(self, localizer: Localizer, args: argparse.Namespace) -> None:
         from pipeline.tracking import ParticleTracker

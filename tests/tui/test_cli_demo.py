@@ -123,7 +123,8 @@ def test_locate_track_on_demo_bag(demo_dir, tmp_path, capsys) -> None:
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert main(["locate", str(model), "--bag", str(bag), "--track", "--no-odometry", "--count", "8"]) == 0
     out = capsys.readouterr().out
-    assert "track: no odometry (constant-velocity motion)" in out and "errors vs ground truth over 8 scans" in out
+    assert "track: no odometry (constant-velocity motion)" in out
+    assert "errors vs ground truth over 8 scans" in out
     assert main(["locate", str(model), "--bag", str(bag), "--track", "--particles", "3"]) == 2
     assert "--particles must be in [10, 1000000]" in capsys.readouterr().err
     assert main(["locate", str(demo_dir / "models" / "dnn_block"), "--bag", str(bag), "--track"]) == 2

@@ -60,7 +60,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     trk = p.add_argument_group("a track (instead of CSVs)")
     trk.add_argument("--track", metavar="BAG", help="score a track of this bag's scans (see above)")
     trk.add_argument("--map", metavar="MAP.yaml", help="occupancy map for the track (see locate --help)")
-    trk.add_argument("--no-odometry", action="store_true", help="the track ignores odometry (constant-velocity motion)")
+    trk.add_argument("--no-odometry", action="store_true",
+                     help="the track ignores odometry (constant-velocity motion)")
     trk.add_argument("--particles", type=int, default=TRACK_PARTICLES,
                      help=f"particles (default: {TRACK_PARTICLES})")
     trk.add_argument("--png", metavar="FILE", help="a PNG of the track on the map")

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline.fingerprints import read_csv
@@ -107,7 +108,11 @@ def test_drive_record_export_train_quit_in_tmux(tmux: Tmux, tmp_path: Path) -> N
     tmux.keys("t")
     screen = tmux.wait_for(lambda s: "train finished" in s, 120, "the training results")
     assert "RMSE" in screen
-    assert (csv.parent / "model" / "model.pt").exists()
+    from pipeline.modeldir import load
+
+    # the saved model loads and locates the survey (auto may choose a KNN/GP: no model.pt then)
+    xy, _ = load(csv.parent / "model").predict_table(table)
+    assert xy.shape == (len(table), 2) and np.isfinite(xy).all()
 
     tmux.keys("Escape")
     time.sleep(0.5)

@@ -30,6 +30,7 @@ import numpy as np
 
 from benchmarks.localizer_bench import _quiet
 from pipeline.modeldir import load
+from pipeline.slam.se2 import compose, relative
 from pipeline.tracking import TrackConfig
 from pipeline.trackrun import TrackInput, free_space, observation_sigma, run_track, track_errors, track_inputs
 
@@ -65,12 +66,8 @@ def kidnapped(inputs: TrackInput, at: int, resume: int) -> TrackInput:
     odom = None
     if inputs.odom is not None:
         odom = inputs.odom[keep].copy()
-        a, b = inputs.odom[at - 1], inputs.odom[resume]  # map the second part onto the end of the first
-        rot = a[2] - b[2]
-        c, s = np.cos(rot), np.sin(rot)
-        d = odom[at:, :2] - b[:2]
-        odom[at:, :2] = a[:2] + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
-        odom[at:, 2] += rot
+        a, b = inputs.odom[at - 1], inputs.odom[resume]  # the second part continues from the first's end
+        odom[at:] = compose(a, relative(b, odom[at:]))
     obs = None if inputs.observations is None else [inputs.observations[i] for i in keep]
     ref = None if inputs.reference is None else inputs.reference[keep]
     return dataclasses.replace(inputs, t_s=t, single=inputs.single[keep], aps_heard=inputs.aps_heard[keep],

@@ -518,6 +518,14 @@ class WifiScans:
             excluded,
         )
 
+    def observations(self) -> list[dict[str, float]]:
+        """Per scan, what it heard: {bssid: dBm} (empty for a scan that heard nothing)."""
+        out: list[dict[str, float]] = [{} for _ in range(len(self))]
+        for scan, bss, rssi in zip(self.obs_scan.tolist(), self.obs_bss.tolist(), self.obs_rssi.tolist(),
+                                   strict=True):
+            out[scan][self.bssids[bss]] = float(rssi)
+        return out
+
     def frame(self) -> pd.DataFrame:
         """One row per observation: scan, scan_start_ns, scan_end_ns, bssid, ssid, frequency_mhz,
         rssi_dbm, seen_ns."""

@@ -316,23 +316,19 @@ def places_from_json(data: dict[str, Any], base: FeatureSpec, store: Store) -> P
 
 def dnn_members(part: Part) -> list[PaperDNN]:
     """Every network in a part tree (for tests and descriptions)."""
-    if isinstance(part, DNNPart):
-        return list(part.nets)
-    return [n for p in subparts(part) for n in dnn_members(p)]
+    return [net for leaf in leaf_parts(part) if isinstance(leaf, DNNPart) for net in leaf.nets]
 
 
-def subparts(part: Part) -> list[Part]:
-    """The parts a part is made of (none for a leaf)."""
+def leaf_parts(part: Part) -> list[Part]:
+    """The leaves of a part tree (KNN, DNN, GP parts), through blends and per-building parts."""
     if isinstance(part, BlendPart):
-        return [p for _, p in part.parts]
+        return [leaf for _, p in part.parts for leaf in leaf_parts(p)]
     if isinstance(part, PerPlacePart):
-        return list(part.parts.values())
-    return []
+        return [leaf for p in part.parts.values() for leaf in leaf_parts(p)]
+    return [part]
 
 
 def survey_positions(part: Part) -> np.ndarray | None:
     """(n, 2) positions of the fingerprints a part tree stores (its KNN parts'), None if none."""
-    if isinstance(part, KNNPart):
-        return part.knn.positions
-    found = [p for p in (survey_positions(s) for s in subparts(part)) if p is not None]
+    found = [p.knn.positions for p in leaf_parts(part) if isinstance(p, KNNPart)]
     return np.vstack(found) if found else None

@@ -32,8 +32,8 @@ import numpy as np
 
 from pipeline.grid import GridSpec
 from pipeline.options import NO_MAP_RADIUS_M, TRACK_PARTICLES
+from pipeline.slam.se2 import relative, wrap
 
-PIX_FREE = 254  # map_server trinary pixel of a free cell (pipeline.slam.mapio)
 NO_MAP_CELL_M = 0.1
 SMOOTH_PARTICLES = 300  # particles per step kept for the backward pass
 
@@ -84,9 +84,15 @@ class FreeSpace:
 
     @classmethod
     def from_map(cls, spec: GridSpec, pixels: np.ndarray) -> FreeSpace:
-        """From map_server trinary pixels (`pipeline.slam.mapio.read_map`)."""
+        """From map_server pixels (`pipeline.slam.mapio.read_map`): occupancy (255 − p) / 255 at or
+        above the occupied threshold is a wall, at or below the free threshold free, the unknown
+        pixel (205, which that threshold would call free) neither — so a foreign map saved in
+        scale mode works too."""
+        from pipeline.slam.mapio import FREE_THRESH, OCCUPIED_THRESH, PIX_UNKNOWN
+
         pixels = np.asarray(pixels)
-        return cls(spec, pixels == PIX_FREE, pixels < 100)
+        occupancy = (255.0 - pixels.astype(float)) / 255.0
+        return cls(spec, (occupancy <= FREE_THRESH) & (pixels != PIX_UNKNOWN), occupancy >= OCCUPIED_THRESH)
 
     @classmethod
     def around(cls, points: np.ndarray, radius_m: float = NO_MAP_RADIUS_M,
@@ -96,7 +102,8 @@ class FreeSpace:
 
         points = np.asarray(points, float)
         spec = GridSpec.covering(points, cell, margin=radius_m + cell)
-        centres = _cell_centres(spec)
+        xs, ys = spec.centres()
+        centres = np.column_stack([np.tile(xs, spec.ny), np.repeat(ys, spec.nx)])
         d, _ = cKDTree(points).query(centres, distance_upper_bound=radius_m)
         free = np.isfinite(d).reshape(spec.ny, spec.nx)
         return cls(spec, free, np.zeros_like(free))
@@ -123,12 +130,8 @@ class FreeSpace:
         return float(len(self._cells)) * self.spec.cell**2
 
     def _index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        fx = (xy[..., 0] - self.spec.x0) / self.spec.cell
-        fy = (xy[..., 1] - self.spec.y0) / self.spec.cell
-        inside = (fx >= 0) & (fx < self.spec.nx) & (fy >= 0) & (fy < self.spec.ny)
-        ix = np.where(inside, fx, 0).astype(np.int64)  # truncation = floor for the inside ones
-        iy = np.where(inside, fy, 0).astype(np.int64)
-        return ix, iy, inside
+        ix, iy, inside = self.spec.index(xy[..., 0], xy[..., 1])
+        return np.where(inside, ix, 0), np.where(inside, iy, 0), inside  # outside: any cell, masked
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(…,) bool: the positions lie in free cells."""
@@ -156,12 +159,6 @@ class FreeSpace:
         jitter = rng.random((n, 2))
         return np.column_stack([self.spec.x0 + (ix + jitter[:, 0]) * self.spec.cell,
                                 self.spec.y0 + (iy + jitter[:, 1]) * self.spec.cell])
-
-
-def _cell_centres(spec: GridSpec) -> np.ndarray:
-    gx = spec.x0 + (np.arange(spec.nx) + 0.5) * spec.cell
-    gy = spec.y0 + (np.arange(spec.ny) + 0.5) * spec.cell
-    return np.column_stack([np.tile(gx, spec.ny), np.repeat(gy, spec.nx)])
 
 
 @dataclass(frozen=True)
@@ -251,7 +248,10 @@ class ParticleTracker:
         if observation is None and single is not None:
             observation = Observation.point(single, cfg.sigma_m)
         dt = 0.0 if self._last_t is None else max(float(t_s) - self._last_t, 0.0)
-        move = None if odom is None or self._last_odom is None else _increment(self._last_odom, odom)
+        move = None
+        if odom is not None and self._last_odom is not None:  # (forward, left, turn) in the robot's frame
+            fwd, left, turn = relative(np.asarray(self._last_odom), np.asarray(odom)).tolist()
+            move = (fwd, left, turn)
         if self.xy is None:
             self._initialise(observation, with_heading=odom is not None)
         else:
@@ -315,7 +315,7 @@ class ParticleTracker:
             c, si = np.cos(self.heading), np.sin(self.heading)
             new = old + np.column_stack([c * f - si * sd, si * f + c * sd])
             turn_sd = cfg.turn_noise_rad + cfg.turn_noise_per_rad * abs(turn)
-            self.heading = _wrap(self.heading + turn + self.rng.normal(0, turn_sd, n))
+            self.heading = wrap(self.heading + turn + self.rng.normal(0, turn_sd, n))
         else:
             step = self.rng.normal(0.0, cfg.walk_mps * math.sqrt(max(dt, 1e-3)), (n, 2))
             length = np.hypot(step[:, 0], step[:, 1])
@@ -419,14 +419,3 @@ class ParticleTracker:
 def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(len(a), len(b)) squared distances between 2-D points (by the product, not (n, m, 2) arrays)."""
     return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
-
-
-def _increment(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Pose b relative to pose a, in a's frame: (forward, left, turn)."""
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return (c * dx + s * dy, -s * dx + c * dy, float(_wrap(np.asarray(b[2] - a[2]))))
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.estimators import GPPart, place_key, subparts, survey_positions
+from pipeline.estimators import GPPart, leaf_parts, place_key, survey_positions
 from pipeline.features import scan_row, transform
 from pipeline.radiomap import GPRadioMap
 from pipeline.tracking import FreeSpace, Observation, ParticleTracker, TrackConfig, TrackPoint
@@ -107,7 +107,7 @@ class ScanObservations:
 
     def __init__(self, localizer: Localizer, sigma_m: float, gp_share: float = GP_SHARE) -> None:
         self.localizer, self.sigma_m = localizer, sigma_m
-        self.gp = next((p for p in _leaves(localizer.regressor) if isinstance(p, GPPart)), None)
+        self.gp = next((p for p in leaf_parts(localizer.regressor) if isinstance(p, GPPart)), None)
         self.gp_share = gp_share if self.gp is not None else 0.0
         self._steps: dict[int, float] = {}
 
@@ -123,6 +123,8 @@ class ScanObservations:
         top = np.argsort(loglik)[-GP_COMPONENTS:]
         w = np.exp(loglik[top] - loglik[top].max())
         gp = Observation(radio.grid[top], w / w.sum(), np.full(len(top), self._step(radio)))
+        if self.gp_share >= 1.0:
+            return gp
         return Observation.mix([(1.0 - self.gp_share, point), (self.gp_share, gp)])
 
     def _map_of(self, row: np.ndarray) -> GPRadioMap:
@@ -142,11 +144,6 @@ class ScanObservations:
             d, _ = cKDTree(radio.grid).query(radio.grid, k=2)
             self._steps[id(radio)] = float(max(np.median(d[:, 1]), 0.05))
         return self._steps[id(radio)]
-
-
-def _leaves(part: Any) -> list[Any]:
-    subs = subparts(part)
-    return [part] if not subs else [leaf for p in subs for leaf in _leaves(p)]
 
 
 def track_inputs(localizer: Localizer, bag_path: str | Path, count: int | None = None,
@@ -177,17 +174,13 @@ def track_inputs(localizer: Localizer, bag_path: str | Path, count: int | None =
     t_ns = representative_times(scans)
     n = len(scans) if count is None else min(count, len(scans))
     t_ns = t_ns[:n]
-    frame = scans.frame()
-    groups = {int(k): g for k, g in frame.groupby("scan")} if len(frame) else {}
+    heard_per_scan = scans.observations()
     single = np.full((n, 2), np.nan)
     heard, known = np.zeros(n, np.int64), np.zeros(n, np.int64)
     observe = ScanObservations(localizer, observation_sigma(localizer), gp_share)
     observations: list[Observation | None] = [None] * n
     for i in range(n):
-        g = groups.get(i)
-        if g is None:
-            continue
-        obs = dict(zip(g["bssid"], g["rssi_dbm"].astype(float), strict=True))
+        obs = heard_per_scan[i]
         heard[i] = len(obs)
         row, known[i] = scan_row(localizer.spec, obs)
         if known[i]:

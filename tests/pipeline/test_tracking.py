@@ -143,3 +143,11 @@ def test_no_estimates_and_bad_settings() -> None:
     for bad in ({"particles": 3}, {"sigma_m": 0.0}, {"walk_mps": float("nan")}, {"outlier": 1.0}):
         with pytest.raises(ValueError):
             ParticleTracker(space, TrackConfig(**bad))
+
+
+def test_map_pixels_read_as_map_server_reads_them() -> None:
+    spec = GridSpec(0.0, 0.0, 1.0, 6, 1)
+    pixels = np.array([[PIX_FREE, 255, PIX_UNKNOWN, 100, 60, PIX_OCCUPIED]], np.uint8)  # y-up rows
+    space = FreeSpace.from_map(spec, pixels)
+    assert space.free[0].tolist() == [True, True, False, False, False, False]  # unknown is not free
+    assert space.occupied[0].tolist() == [False, False, False, False, True, True]

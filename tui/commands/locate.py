@@ -171,14 +171,11 @@ def locate_bag(localizer: Localizer, bag_path: str, count: int | None, as_json: 
     if truth_traj is not None:
         p = truth_traj.interpolate(t_rep)
         truth = np.column_stack([p.x, p.y])
-    frame = scans.frame()
-    groups = {int(k): g for k, g in frame.groupby("scan")} if len(frame) else {}
+    heard = scans.observations()
     n = len(scans) if count is None else min(count, len(scans))
     out = []
     for i in range(n):
-        g = groups.get(i)
-        obs = {} if g is None else dict(zip(g["bssid"], g["rssi_dbm"].astype(float), strict=True))
-        e = estimate(localizer, i, (t_rep[i] - t_rep[0]) / NS_PER_S, obs,
+        e = estimate(localizer, i, (t_rep[i] - t_rep[0]) / NS_PER_S, heard[i],
                      None if truth is None else (truth[i, 0], truth[i, 1]))
         _emit(e, as_json)
         out.append(e)

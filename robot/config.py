@@ -144,6 +144,10 @@ class SimConfig:
     world: str = setting("", Text(empty_ok=True, what='a world TOML path ("" = the packaged office)'))
     seed: int = setting(1, Integer(0, 2**63 - 1))
     realtime: bool = setting(True, Flag())  # TUI: real time; `simulate`: as fast as possible
+    people: bool = setting(False, Flag())  # the world's [[person]] entries walk (docs/world-format.md)
+    # furniture placed differently from the world file: each movable piece moves up to this far
+    furniture_shift_m: float = setting(0.0, Number(0, 2, unit="m"))  # 0 = as in the file
+    furniture_seed: int = setting(1, Integer(0, 2**63 - 1))  # which rearrangement ("another day")
 
 
 @dataclass(frozen=True)

@@ -138,14 +138,18 @@ class SimLidar:
         rng: np.random.Generator,
         now_fn: Callable[[], int],
         poses_fn,
+        extra_segments: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
-        """`poses_fn(times_ns list)` → (x, y, yaw) arrays of base_link in map at those times."""
+        """`poses_fn(times_ns list)` → (x, y, yaw) arrays of base_link in map at those times;
+        `extra_segments(t_ns)` → (segs, one_sided) of moving things (people, doors) at t_ns, cast with
+        the static ones at each revolution's mid-time."""
         self.p = params
         self._segs = segs
         self._one_sided = one_sided
         self._rng = rng
         self._now = now_fn
         self._poses = poses_fn
+        self._extra = extra_segments
         self._subs: list[Callable[[LaserScanData], None]] = []
         self._lock = threading.Lock()
         self.period_ns = round(1e9 / params.rate_hz)
@@ -187,7 +191,11 @@ class SimLidar:
         lx = x + LASER_MOUNT[0] * np.cos(yaw) - LASER_MOUNT[1] * np.sin(yaw)
         ly = y + LASER_MOUNT[0] * np.sin(yaw) + LASER_MOUNT[1] * np.cos(yaw)
         cos_inc = np.empty(n)
-        r = cast_rays(self._segs, self._one_sided, lx, ly, yaw, n, p.range_max, cos_inc)
+        segs, one_sided = self._segs, self._one_sided
+        if self._extra is not None:
+            extra, extra_one_sided = self._extra(stamp_ns + self.period_ns // 2)
+            segs, one_sided = np.vstack([segs, extra]), np.concatenate([one_sided, extra_one_sided])
+        r = cast_rays(segs, one_sided, lx, ly, yaw, n, p.range_max, cos_inc)
         hit = np.isfinite(r)
         dist = np.where(hit, r, 0.0)
         noise = self._rng.standard_normal(n) * (p.noise_m + p.noise_per_m * dist)

@@ -7,15 +7,17 @@ The board keeps the last command forever (no watchdog: safety is the supervisor'
 Each wheel then follows its target at a limited acceleration. The ground moves the body by
 slightly less than the wheels turned (rolling-radius error, per-wheel slip as a mean-reverting
 random walk, much more slip when strafing), so encoder odometry drifts as on the real robot.
-A disc footprint collides with walls and furniture: a step that would overlap is not taken (the
-robot stops at contact while its wheels keep turning, so odometry runs on); one contact counts
-once in `collisions` until the robot has been clear of everything for 0.25 s.
+A disc footprint collides with walls, furniture, doors and people: a step that would overlap is not
+taken (the robot stops at contact while its wheels keep turning, so odometry runs on); one contact
+counts once in `collisions` (and in `collisions_by_kind` under what it hit) until the robot has been
+clear of everything for 0.25 s.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +27,11 @@ from robot.clock import Clock
 from robot.devices import LinkState, LinkStatus, Twist
 
 ROBOT_RADIUS_M = 0.17  # disc around the 0.30 × 0.25 m X3 footprint used for collisions and planning
+COLLISION_KINDS = ("wall", "furniture", "door", "person")
+
+# blocker(x0, y0, x1, y1, radius): what a step of the disc from (x0, y0) to (x1, y1) runs into
+# (one of COLLISION_KINDS), or None when the step is free
+Blocker = Callable[[float, float, float, float, float], "str | None"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +71,11 @@ class MotionModel:
     """Wheel speeds, slip and the true body pose, advanced by `step` at a fixed dt."""
 
     def __init__(
-        self, params: MotionParams, start: tuple[float, float, float], rng: np.random.Generator, is_free
+        self,
+        params: MotionParams,
+        start: tuple[float, float, float],
+        rng: np.random.Generator,
+        blocker: Blocker,
     ) -> None:
         self.p = params
         self.x, self.y, self.yaw = start  # yaw unwrapped
@@ -76,7 +87,8 @@ class MotionModel:
         self.ax = self.ay = 0.0  # true body-frame acceleration (incl. centripetal)
         self.blocked = False
         self.collisions = 0
-        self._is_free = is_free
+        self.collisions_by_kind = dict.fromkeys(COLLISION_KINDS, 0)
+        self._blocker = blocker
         self._rng = rng
         self._noise: list[float] = []
         self._slip = [params.wheel_slip_mean] * 4
@@ -138,9 +150,11 @@ class MotionModel:
         c, sn = math.cos(mid), math.sin(mid)
         nx = self.x + (vx * c - vy * sn) * dt
         ny = self.y + (vx * sn + vy * c) * dt
-        if (vx != 0.0 or vy != 0.0) and not self._is_free(nx, ny, p.radius_m):
+        hit = self._blocker(self.x, self.y, nx, ny, p.radius_m) if (vx != 0.0 or vy != 0.0) else None
+        if hit is not None:
             if self._free_steps >= self._steps_between_collisions:
                 self.collisions += 1  # a new contact, not the same one chattering
+                self.collisions_by_kind[hit] += 1
             self.blocked = True
             self._free_steps = 0
             vx = vy = 0.0  # stopped at contact; the wheels keep turning (and slipping)

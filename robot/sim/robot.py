@@ -6,6 +6,9 @@ revolution when it completes, a WiFi scan when its window ends), moving a SimClo
 callbacks see `clock.now_ns()` = their sample time. Under a WallClock (real-time mode) the runner
 passes wall times and the clock is left alone.
 
+People and doors (robot/sim/dynamics.py) move on the simulation clock, t = 0 at construction:
+the lidar sees them at each revolution's mid-time, the collision model at each physics step.
+
 Randomness: independent generators per subsystem from SeedSequence(config.sim.seed), so the same
 seed gives the same run; the building's static radio fields come from the world's own seed.
 """
@@ -22,6 +25,7 @@ from robot.clock import Clock
 from robot.config import Config
 from robot.devices import Devices, GroundTruth, LinkState, LinkStatus, Pose2D, Twist
 from robot.sim.board import BoardParams, SimBoard
+from robot.sim.dynamics import Dynamics
 from robot.sim.geometry import wrap_angle
 from robot.sim.lidar import LidarParams, SimLidar
 from robot.sim.motion import MotionModel, MotionParams, SimBase
@@ -93,7 +97,9 @@ class SimRobot:
         self._lock = threading.RLock()
 
         s = world.start_pose
-        self.motion = MotionModel(mp, (s.x, s.y, s.yaw), rng_motion, world._index.is_free)
+        self.dynamics = Dynamics(world.people if config.sim.people else (), world.doors)
+        self._static_blocker = world._index.blocker_at
+        self.motion = MotionModel(mp, (s.x, s.y, s.yaw), rng_motion, self._blocker)
         rc = config.robot
         limits = (min(rc.max_vx, mp.max_vx), min(rc.max_vy, mp.max_vy), min(rc.max_wz, mp.max_wz))
         self.base = SimBase(self.motion, clock, *limits)
@@ -119,7 +125,13 @@ class SimRobot:
         self.lidar: SimLidar | None = None
         if config.lidar.backend != "none":
             self.lidar = SimLidar(
-                world.lidar_segments, one_sided, lidar or LidarParams(), rng_lidar, self.now_ns, self.poses_at
+                world.lidar_segments,
+                one_sided,
+                lidar or LidarParams(),
+                rng_lidar,
+                self.now_ns,
+                self.poses_at,
+                extra_segments=self._dynamic_lidar_segments if self.dynamics else None,
             )
         self.ground_truth = SimGroundTruth(self.t0_ns, ground_truth_hz, self._sample)
         self._sources = [self.board, self.ground_truth, self.wifi] + ([self.lidar] if self.lidar else [])
@@ -135,8 +147,17 @@ class SimRobot:
 
     @property
     def collisions(self) -> int:
-        """How many times the robot ran into a wall or furniture."""
+        """How many times the robot ran into a wall, furniture, a door or a person."""
         return self.motion.collisions
+
+    @property
+    def collisions_by_kind(self) -> dict[str, int]:
+        """`collisions` split by what was hit: "wall", "furniture", "door", "person"."""
+        return dict(self.motion.collisions_by_kind)
+
+    def sim_time_s(self, t_ns: int) -> float:
+        """Seconds since the simulation started (the clock of people, doors and hotspots)."""
+        return (t_ns - self.t0_ns) / 1e9
 
     def true_pose(self) -> Pose2D:
         """The robot's true pose (base_link in map) now."""
@@ -173,6 +194,17 @@ class SimRobot:
                 self._now = t_ns
                 if self._advance_clock is not None:
                     self._advance_clock(t_ns)
+
+    # ------------------------------------------------------------ moving things
+    def _blocker(self, x0: float, y0: float, x1: float, y1: float, r: float) -> str | None:
+        """What the step being taken (from the physics time reached to one dt later) runs into."""
+        hit = self._static_blocker(x1, y1, r)
+        if hit is None and self.dynamics:
+            hit = self.dynamics.blocker(x0, y0, x1, y1, r, self.sim_time_s(self._t_phys + self._dt_ns))
+        return hit
+
+    def _dynamic_lidar_segments(self, t_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.dynamics.lidar_segments(self.sim_time_s(t_ns))
 
     # ------------------------------------------------------------ state and history
     def _step_until(self, t_ns: int) -> None:

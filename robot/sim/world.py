@@ -1,4 +1,5 @@
-"""The simulated building: walls with materials, furniture, access points, the surveyed room.
+"""The simulated building: walls with materials, furniture, access points, the surveyed room,
+and what moves in it (people, doors: robot/sim/dynamics.py).
 
 The model and its geometric queries; reading and validating world files is robot/sim/worldfile.py
 (format in docs/world-format.md). Map frame of the default office: x along the room's 10 m length,
@@ -16,6 +17,7 @@ import numpy as np
 from pipeline.grid import GridSpec
 from robot.devices import Pose2D
 from robot.sim import geometry as geo
+from robot.sim.dynamics import Door, Person
 
 DEFAULT_MATERIALS: dict[str, float] = {
     # one-way attenuation in dB of a 2.4 GHz ray crossing the wall once (typical indoor figures)
@@ -58,11 +60,15 @@ class Wall:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """Furniture: a polygon that blocks the robot and the lidar (and attenuates by `loss_db`)."""
+    """Furniture: a polygon that blocks the robot and the lidar (and attenuates by `loss_db`).
+
+    `fixed` pieces (pillars, built-in cabinets) stay put when the furniture is rearranged.
+    """
 
     kind: str
     polygon: tuple[tuple[float, float], ...]  # counter-clockwise
     loss_db: float = 0.0
+    fixed: bool = False
 
     @property
     def area(self) -> float:
@@ -161,6 +167,8 @@ class World:
     materials: tuple[Material, ...] = ()
     description: str = ""
     source: str = field(default="", compare=False)  # where it was loaded from
+    people: tuple[Person, ...] = ()  # walk only when the simulator enables them ([sim] people)
+    doors: tuple[Door, ...] = ()  # not in the static geometry below: the doorway is open there
 
     # ------------------------------------------------------------ derived geometry (cached)
     @cached_property
@@ -179,9 +187,10 @@ class World:
 
     @cached_property
     def radio_segments(self) -> tuple[np.ndarray, np.ndarray]:
-        """(segments (S, 4), loss dB (S,)): walls, plus obstacle edges at half their loss each."""
-        rows = [(w.x1, w.y1, w.x2, w.y2) for w in self.walls]
-        loss = [w.loss_db for w in self.walls]
+        """(segments (S, 4), loss dB (S,)): walls, doors (always as if closed: the radio map stays
+        static), plus obstacle edges at half their loss each. People do not attenuate."""
+        rows = [(w.x1, w.y1, w.x2, w.y2) for w in self.walls] + [d.closed_segment for d in self.doors]
+        loss = [w.loss_db for w in self.walls] + [d.loss_db for d in self.doors]
         for o in self.obstacles:
             if o.loss_db > 0:
                 edges = geo.polygon_edges(np.array(o.polygon))
@@ -191,7 +200,7 @@ class World:
 
     @cached_property
     def _index(self) -> _SegmentIndex:
-        return _SegmentIndex(self.blocking_segments, self.obstacles, self.bounds())
+        return _SegmentIndex(self.blocking_segments, len(self.walls), self.obstacles, self.bounds())
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of walls, furniture and the survey area."""
@@ -236,6 +245,11 @@ class World:
         """Whether a disc of `radius` at (x, y) touches no wall or furniture and lies in bounds."""
         return self._index.is_free(float(x), float(y), float(radius))
 
+    def blocker_at(self, x: float, y: float, radius: float = 0.0) -> str | None:
+        """What a disc of `radius` at (x, y) touches: "wall" (also outside the bounds), "furniture",
+        or None when it is free (`is_free`)."""
+        return self._index.blocker_at(float(x), float(y), float(radius))
+
     def free_mask(self, x: np.ndarray, y: np.ndarray, radius: float = 0.0) -> np.ndarray:
         """Vectorised `is_free` for many points (same shape as x and y)."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
@@ -267,8 +281,11 @@ class _SegmentIndex:
     CELL = 0.5
     MARGIN = 0.5  # queries with radius <= MARGIN use the hash; bigger ones scan everything
 
-    def __init__(self, segs: np.ndarray, obstacles: tuple[Obstacle, ...], bounds: tuple) -> None:
+    def __init__(
+        self, segs: np.ndarray, n_walls: int, obstacles: tuple[Obstacle, ...], bounds: tuple
+    ) -> None:
         self.segs = segs
+        self.n_walls = n_walls  # segs[:n_walls] are walls, the rest furniture edges
         self.seg_list = [tuple(map(float, s)) for s in segs]
         self.polys = [np.array(o.polygon, dtype=float) for o in obstacles]
         self.poly_lists = [[tuple(map(float, p)) for p in o.polygon] for o in obstacles]
@@ -299,13 +316,19 @@ class _SegmentIndex:
         return self.cells.get(key, self._empty)
 
     def is_free(self, x: float, y: float, r: float) -> bool:
+        return self.blocker_at(x, y, r) is None
+
+    def blocker_at(self, x: float, y: float, r: float) -> str | None:
+        """"wall", "furniture" or None (see World.blocker_at)."""
         xmin, ymin, xmax, ymax = self.bounds
         if x - r < xmin or x + r > xmax or y - r < ymin or y + r > ymax:
-            return False
+            return "wall"
         if r > self.MARGIN:
             if any(geo.points_in_polygon(np.array([x]), np.array([y]), p)[0] for p in self.polys):
-                return False
-            return bool(geo.point_segment_distance(x, y, self.segs).min(initial=np.inf) >= r)
+                return "furniture"
+            d = geo.point_segment_distance(x, y, self.segs)
+            hit = np.flatnonzero(d < r)
+            return None if not len(hit) else ("wall" if hit[0] < self.n_walls else "furniture")
         seg_ids, poly_ids = self.candidates(x, y)
         r2 = r * r
         for i in seg_ids:
@@ -316,8 +339,10 @@ class _SegmentIndex:
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             ex, ey = x - (x1 + t * dx), y - (y1 + t * dy)
             if ex * ex + ey * ey < r2:
-                return False
-        return all(not _point_in_poly(x, y, self.poly_lists[j]) for j in poly_ids)
+                return "wall" if i < self.n_walls else "furniture"
+        if any(_point_in_poly(x, y, self.poly_lists[j]) for j in poly_ids):
+            return "furniture"
+        return None
 
 
 def _point_in_poly(x: float, y: float, poly: list[tuple[float, float]]) -> bool:

@@ -21,6 +21,7 @@ from pipeline.errors import InputError
 from robot.config import tomllib
 from robot.devices import Pose2D
 from robot.sim import geometry as geo
+from robot.sim.dynamics import MOTIONS, PERSON_RADIUS_M, Door, Person
 from robot.sim.world import (
     BEHAVIOURS,
     DEFAULT_MATERIALS,
@@ -48,6 +49,8 @@ _TOP_KEYS = {
     "wall",
     "obstacle",
     "ap",
+    "person",
+    "door",
 }
 
 
@@ -135,6 +138,12 @@ class _Table:
             raise InputError(f"{self.where}: {key!r} must be a list of [x, y] points")
         return [_point(p, f"{self.where}: {key!r} point {i + 1}") for i, p in enumerate(v)]
 
+    def list(self, key: str) -> list:
+        v = self._get(key, True)
+        if not isinstance(v, list):
+            raise InputError(f"{self.where}: {key!r} must be a list")
+        return v
+
     def has(self, key: str) -> bool:
         return key in self.data
 
@@ -188,6 +197,28 @@ def _materials(raw: Any) -> dict[str, Material]:
     return mats
 
 
+def _material(mats: dict[str, Material], name: str, where: str) -> Material:
+    if name not in mats:
+        raise InputError(f"{where}: unknown material {name!r} (known: {', '.join(sorted(mats))})")
+    return mats[name]
+
+
+def _intervals(v: list, where: str) -> list[tuple[float, float]]:
+    """[[from, until], …] seconds, each from < until, in time order and not overlapping."""
+    out: list[tuple[float, float]] = []
+    for i, pair in enumerate(v):
+        numbers = isinstance(pair, list) and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in pair
+        )
+        if not numbers or len(pair) != 2:
+            raise InputError(f"{where} interval {i + 1} must be [from_s, until_s] numbers")
+        a, b = float(pair[0]), float(pair[1])
+        if b <= a or (out and a < out[-1][1]):
+            raise InputError(f"{where} interval {i + 1}: intervals must have from < until, in time order")
+        out.append((a, b))
+    return out
+
+
 def _polygon(points: list[tuple[float, float]], where: str) -> tuple[tuple[float, float], ...]:
     if len(points) < 3:
         raise InputError(f"{where}: a polygon needs at least 3 points, got {len(points)}")
@@ -234,10 +265,7 @@ def _world_from_dict(data: dict[str, Any], source: str) -> World:
             pts = [a, b]  # type: ignore[list-item]
         mat_name = t.string("material", "drywall")
         t.finish()
-        if mat_name not in mats:
-            known = ", ".join(sorted(mats))
-            raise InputError(f"wall {i + 1}: unknown material {mat_name!r} (known: {known})")
-        mat = mats[mat_name]
+        mat = _material(mats, mat_name, f"wall {i + 1}")
         for (x1, y1), (x2, y2) in itertools.pairwise(pts):
             if math.hypot(x2 - x1, y2 - y1) < 1e-6:
                 raise InputError(f"wall {i + 1}: zero-length segment at ({x1:g}, {y1:g})")
@@ -265,8 +293,9 @@ def _world_from_dict(data: dict[str, Any], source: str) -> World:
                 raise InputError(f"{where}: size must be positive")
             yaw = math.radians(t.number("yaw_deg", 0.0))
             poly = tuple((float(x), float(y)) for x, y in geo.rectangle(c[0], c[1], size[0], size[1], yaw))
+        fixed = t.boolean("fixed", False)
         t.finish()
-        obstacles.append(Obstacle(kind, poly, loss))
+        obstacles.append(Obstacle(kind, poly, loss, fixed))
 
     sa = _Table(data.get("survey_area") or {}, "[survey_area]")
     sa_pts = sa.points("polygon")
@@ -281,6 +310,9 @@ def _world_from_dict(data: dict[str, Any], source: str) -> World:
     start = Pose2D(st.coordinate("x"), st.coordinate("y"), math.radians(st.number("yaw_deg", 0.0)))
     st.finish()
 
+    people = _people(_array_of_tables(data, "person"))
+    doors = _doors(_array_of_tables(data, "door"), mats)
+
     world = World(
         name=name,
         walls=tuple(walls),
@@ -292,6 +324,8 @@ def _world_from_dict(data: dict[str, Any], source: str) -> World:
         materials=tuple(mats.values()),
         description=description,
         source=source,
+        people=people,
+        doors=doors,
     )
     from robot.sim.motion import ROBOT_RADIUS_M  # the robot's footprint (motion owns it)
 
@@ -412,6 +446,74 @@ def _aps(raws: list) -> tuple[AccessPoint, ...]:
     if not aps:
         raise InputError("no [[ap]] entries")
     return tuple(aps)
+
+
+def _people(raws: list) -> tuple[Person, ...]:
+    people: list[Person] = []
+    for i, raw in enumerate(raws):
+        t = _Table(raw, f"person {i + 1}")
+        name = t.string("name", f"person {i + 1}")
+        t.where = f"person {i + 1} ({name})"
+        path = t.points("path")
+        assert path is not None
+        if not path:
+            raise InputError(f"{t.where}: 'path' needs at least 1 point")
+        speed = t.number("speed_mps", 1.0)
+        pause = t.number("pause_s", 0.0)
+        radius = t.number("radius_m", PERSON_RADIUS_M)
+        motion = t.string("motion", "back_and_forth")
+        offset = t.number("start_offset_s", 0.0)
+        t.finish()
+        if not 0 <= speed <= 5:
+            raise InputError(f"{t.where}: speed_mps must be within [0, 5]")
+        if pause < 0:
+            raise InputError(f"{t.where}: pause_s must be >= 0")
+        if not 0.05 <= radius <= 1.0:
+            raise InputError(f"{t.where}: radius_m must be within [0.05, 1]")
+        if motion not in MOTIONS:
+            raise InputError(f"{t.where}: motion must be one of {', '.join(MOTIONS)}")
+        people.append(Person(name, tuple(path), speed, pause, motion, offset, radius))
+    return tuple(people)
+
+
+def _doors(raws: list, mats: dict[str, Material]) -> tuple[Door, ...]:
+    doors: list[Door] = []
+    for i, raw in enumerate(raws):
+        t = _Table(raw, f"door {i + 1}")
+        name = t.string("name", f"door {i + 1}")
+        where = t.where = f"door {i + 1} ({name})"
+        hinge, tip = t.point("hinge"), t.point("tip")
+        assert hinge is not None and tip is not None
+        if math.hypot(tip[0] - hinge[0], tip[1] - hinge[1]) < 0.1:
+            raise InputError(f"{where}: the leaf (hinge → tip) must be at least 0.1 m wide")
+        open_deg = t.number("open_deg", 90.0)
+        swing = t.number("swing_s", 1.0)
+        mat_name = t.string("material", "door")
+        schedules = [k for k in ("period_s", "open_during", "state") if t.has(k)]
+        if len(schedules) > 1:
+            raise InputError(f"{where}: give one schedule: period_s, open_during or state (got {schedules})")
+        period = open_s = phase = 0.0
+        during: list[tuple[float, float]] = []
+        if t.has("period_s"):
+            period, open_s, phase = t.number("period_s"), t.number("open_s"), t.number("phase_s", 0.0)
+            if not 0 < open_s < period:
+                raise InputError(f"{where}: open_s must be within (0, period_s)")
+        elif t.has("open_during"):
+            during = _intervals(t.list("open_during"), f"{where}: 'open_during'")
+            if any(b <= a for a, b in during) or any(c < b for (_, b), (c, _) in itertools.pairwise(during)):
+                raise InputError(f"{where}: open_during must be [from, until] intervals in time order")
+        else:
+            state = t.string("state", "closed")
+            if state not in ("open", "closed"):
+                raise InputError(f"{where}: state must be 'open' or 'closed'")
+            during = [(-math.inf, math.inf)] if state == "open" else []
+        t.finish()
+        if not -180 <= open_deg <= 180 or swing < 0:
+            raise InputError(f"{where}: open_deg must be within [-180, 180] and swing_s >= 0")
+        loss = _material(mats, mat_name, where).loss_db
+        schedule = (period, open_s, phase, tuple(during))
+        doors.append(Door(name, hinge, tip, open_deg, swing, *schedule, mat_name, loss))
+    return tuple(doors)
 
 
 def load_world(path: str | Path) -> World:

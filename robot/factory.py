@@ -22,10 +22,15 @@ from robot.devices import Devices, Pose2D, PoseEstimator
 
 
 def load_sim_world(config: Config) -> Any:
-    """The world of [sim] world (a TOML path), or the packaged office when empty."""
+    """The world of [sim] world (a TOML path), or the packaged office when empty; its furniture
+    rearranged (robot/sim/rearrange.py) when [sim] furniture_shift_m > 0."""
     from robot.sim import default_world, load_world
+    from robot.sim.rearrange import Rearrangement, rearrange
 
-    return load_world(config.sim.world) if config.sim.world else default_world()
+    world = load_world(config.sim.world) if config.sim.world else default_world()
+    if config.sim.furniture_shift_m > 0:
+        world = rearrange(world, Rearrangement(config.sim.furniture_shift_m, seed=config.sim.furniture_seed))
+    return world
 
 
 def build(config: Config, clock: Clock | None = None, world: Any = None) -> tuple[Devices, Any]:

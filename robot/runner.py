@@ -242,7 +242,8 @@ class SurveyResult:
     speedup: float  # simulated / wall seconds
     cpu_s: float  # process CPU time (all threads) spent on the survey
     estop: bool = False
-    collisions: int = 0  # times the simulated robot touched a wall or furniture
+    collisions: int = 0  # times the simulated robot touched a wall, furniture, a door or a person
+    collisions_by_kind: dict[str, int] = field(default_factory=dict)  # robot/sim/motion.COLLISION_KINDS
     events: tuple[str, ...] = field(default_factory=tuple)
     floor: int | None = None  # the floor label the survey recorded ([survey] floor), None = not set
     building: str | None = None
@@ -348,6 +349,7 @@ def headless_survey(
         cpu_s=cpu,
         estop=stats.estop_latched,
         collisions=int(getattr(sim, "collisions", 0)),
+        collisions_by_kind=dict(getattr(sim, "collisions_by_kind", {})),
         events=tuple(events),
         floor=stats.floor,
         building=stats.building,

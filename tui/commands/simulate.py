@@ -37,6 +37,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=positive_float, default=None,
                    help="autopilot speed m/s (default: [survey])")
     p.add_argument("--start-time", help=START_TIME_HELP)
+    p.add_argument("--people", action="store_true",
+                   help="the world's [[person]] entries walk about (default: [sim] people)")
+    p.add_argument("--furniture-shift", type=non_negative_float, default=None, metavar="M",
+                   help="furniture moved up to M metres, turned, some removed or added: another day's room "
+                        "(default: [sim] furniture_shift_m; 0 = as in the world file)")
+    p.add_argument("--furniture-seed", type=seed, default=None,
+                   help="which rearrangement (default: [sim] furniture_seed)")
     p.add_argument("--robot-emulated", action="store_true",
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
                         "iw stand-in), in real time: takes --duration seconds")
@@ -65,6 +72,14 @@ def run(args: argparse.Namespace) -> int:
         if not Path(args.world).expanduser().is_file():
             raise InputError(f"world file not found: {args.world}")
         config = replace_section(config, "sim", world=str(Path(args.world).expanduser()))
+    if args.people:
+        config = replace_section(config, "sim", people=True)
+    if args.furniture_shift is not None:
+        if args.furniture_shift > 2:
+            raise InputError("--furniture-shift must be within [0, 2] m")
+        config = replace_section(config, "sim", furniture_shift_m=args.furniture_shift)
+    if args.furniture_seed is not None:
+        config = replace_section(config, "sim", furniture_seed=args.furniture_seed)
     if args.storage:
         config = replace_section(config, "survey", storage=args.storage)
     if args.scan_period is not None:
@@ -105,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
         ("coverage", f"{result.coverage_pct:.0f} % of {result.reachable_cells} reachable cells sampled "
                      f"({result.area_covered_m2:.1f} m²), path crossed {result.path_coverage_pct:.0f} %"),
         ("pose vs truth", drift),  # the live best pose (lidar or odometry) against ground truth
-        ("collisions", f"{result.collisions}"),
+        ("collisions", f"{result.collisions}" + (
+            " (" + ", ".join(f"{k} {n}" for k, n in result.collisions_by_kind.items() if n) + ")"
+            if result.collisions else "")),
         ("floor", "not set" if result.floor is None
          else f"{result.floor}" + (f" (building {result.building})" if result.building else "")),
         ("messages", ", ".join(f"{t} {n}" for t, n in result.messages.items() if n)),

@@ -153,7 +153,11 @@ class Door:
 
     def leaf(self, t_s: float) -> tuple[float, float, float, float]:
         """The leaf segment (x1, y1, x2, y2) at `t_s`, from the hinge."""
-        a = math.radians(self.open_deg) * self.openness(t_s)
+        return self.swung(self.openness(t_s))
+
+    def swung(self, openness: float) -> tuple[float, float, float, float]:
+        """The leaf segment opened by `openness` (0 closed … 1 open) of its swing."""
+        a = math.radians(self.open_deg) * openness
         hx, hy = self.hinge
         dx, dy = self.tip[0] - hx, self.tip[1] - hy
         c, s = math.cos(a), math.sin(a)

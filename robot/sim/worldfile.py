@@ -452,8 +452,8 @@ def _people(raws: list) -> tuple[Person, ...]:
     people: list[Person] = []
     for i, raw in enumerate(raws):
         t = _Table(raw, f"person {i + 1}")
-        name = t.string("name", f"person {i + 1}")
-        t.where = f"person {i + 1} ({name})"
+        name = t.string("name", "")
+        t.where = f"person {i + 1}" + (f" ({name})" if name else "")
         path = t.points("path")
         assert path is not None
         if not path:
@@ -472,7 +472,7 @@ def _people(raws: list) -> tuple[Person, ...]:
             raise InputError(f"{t.where}: radius_m must be within [0.05, 1]")
         if motion not in MOTIONS:
             raise InputError(f"{t.where}: motion must be one of {', '.join(MOTIONS)}")
-        people.append(Person(name, tuple(path), speed, pause, motion, offset, radius))
+        people.append(Person(name or f"person {i + 1}", tuple(path), speed, pause, motion, offset, radius))
     return tuple(people)
 
 
@@ -480,8 +480,9 @@ def _doors(raws: list, mats: dict[str, Material]) -> tuple[Door, ...]:
     doors: list[Door] = []
     for i, raw in enumerate(raws):
         t = _Table(raw, f"door {i + 1}")
-        name = t.string("name", f"door {i + 1}")
-        where = t.where = f"door {i + 1} ({name})"
+        name = t.string("name", "")
+        where = t.where = f"door {i + 1}" + (f" ({name})" if name else "")
+        name = name or f"door {i + 1}"
         hinge, tip = t.point("hinge"), t.point("tip")
         assert hinge is not None and tip is not None
         if math.hypot(tip[0] - hinge[0], tip[1] - hinge[1]) < 0.1:

@@ -141,7 +141,7 @@ class Door:
     def _starts(self) -> list[float]:
         return [a for a, _ in self.open_during]
 
-    @property
+    @cached_property
     def width_m(self) -> float:
         return math.hypot(self.tip[0] - self.hinge[0], self.tip[1] - self.hinge[1])
 
@@ -200,13 +200,25 @@ class Dynamics:
         for d in self.doors:
             if math.hypot(x1 - d.hinge[0], y1 - d.hinge[1]) >= d.width_m + r:
                 continue  # the leaf cannot reach the disc (a cheap test first: this runs every step)
-            seg = np.array([d.leaf(t_s)])
-            d0, d1 = geo.point_segment_distance(np.array([x0, x1]), np.array([y0, y1]), seg)[:, 0]
-            if d1 < r and d1 < d0:
+            seg = d.leaf(t_s)
+            d1 = _point_segment_distance(x1, y1, seg)
+            if d1 < r and d1 < _point_segment_distance(x0, y0, seg):
                 return "door"
         return None
 
 
+_UNIT_NGON = np.column_stack([np.cos(np.arange(PERSON_SIDES) * (2.0 * math.pi / PERSON_SIDES)),
+                              np.sin(np.arange(PERSON_SIDES) * (2.0 * math.pi / PERSON_SIDES))])
+
+
 def _ngon(x: float, y: float, r: float) -> np.ndarray:
-    a = np.arange(PERSON_SIDES) * (2.0 * math.pi / PERSON_SIDES)
-    return np.column_stack([x + r * np.cos(a), y + r * np.sin(a)])
+    return _UNIT_NGON * r + (x, y)
+
+
+def _point_segment_distance(x: float, y: float, seg: tuple[float, float, float, float]) -> float:
+    """Scalar point-to-segment distance (this runs every physics step: numpy's call cost dominates)."""
+    x1, y1, x2, y2 = seg
+    dx, dy = x2 - x1, y2 - y1
+    len2 = dx * dx + dy * dy
+    t = min(max(((x - x1) * dx + (y - y1) * dy) / len2, 0.0), 1.0) if len2 > 0 else 0.0
+    return math.hypot(x - (x1 + t * dx), y - (y1 + t * dy))

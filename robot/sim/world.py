@@ -109,24 +109,15 @@ class AccessPoint:
         return self.appear_s <= t_s < self.vanish_s
 
     def position(self, t_s: float) -> tuple[float, float]:
-        """Where the BSS is at `t_s` (hotspots move along their path)."""
+        """Where the BSS is at `t_s` (hotspots move along their path, like a person carrying them)."""
         if len(self.path) < 2 or self.speed_mps <= 0:
             return (self.x, self.y)
-        pts = np.asarray(self.path, dtype=float)
-        seg = np.hypot(*np.diff(pts, axis=0).T)
-        total = float(seg.sum())
-        if total <= 0:
-            return (self.x, self.y)
-        s = max(0.0, t_s - self.appear_s) * self.speed_mps
-        if self.loop:
-            s = s % (2 * total)
-            s = 2 * total - s if s > total else s
-        s = min(s, total)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
-        f = (s - cum[i]) / seg[i] if seg[i] > 0 else 0.0
-        p = pts[i] + f * (pts[i + 1] - pts[i])
-        return (float(p[0]), float(p[1]))
+        return self._carrier.position(max(t_s - self.appear_s, 0.0))
+
+    @cached_property
+    def _carrier(self) -> Person:
+        motion = "back_and_forth" if self.loop else "once"
+        return Person(self.bssid, self.path, speed_mps=self.speed_mps, motion=motion)
 
 
 @dataclass(frozen=True)

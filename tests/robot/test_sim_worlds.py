@@ -15,6 +15,7 @@ from robot.factory import load_sim_world
 from robot.runner import headless_survey
 from robot.sim import ROBOT_RADIUS_M, SimRobot, default_world, load_world, world_from_dict
 from robot.sim.rearrange import Rearrangement, rearrange
+from tests.robot.test_sim_world import MINIMAL
 
 WORLDS = Path(__file__).resolve().parents[2] / "robot" / "sim" / "worlds"
 NEW_WORLDS = ("corridor", "hall", "lshape")
@@ -128,21 +129,6 @@ def test_rearrangement_removes_and_adds() -> None:
         assert office.in_survey_area(*c) and office.is_free(*c)  # on free floor, not in other furniture
 
 
-PERSON_DOOR_BASE = """
-[start]
-x = 1.0
-y = 1.0
-[survey_area]
-polygon = [[0, 0], [3, 0], [3, 2], [0, 2]]
-[[wall]]
-points = [[0, 0], [3, 0], [3, 2], [0, 2], [0, 0]]
-[[ap]]
-bssid = "aa:bb:cc:00:00:01"
-ssid = "x"
-x = 2.0
-y = 1.0
-frequency_mhz = 2437
-"""
 
 
 @pytest.mark.parametrize(
@@ -164,6 +150,6 @@ frequency_mhz = 2437
 )
 def test_bad_people_and_doors_give_one_line(entry: str, message: str) -> None:
     with pytest.raises(InputError) as exc:
-        world_from_dict(tomllib.loads(PERSON_DOOR_BASE + entry), "w.toml")
+        world_from_dict(tomllib.loads(MINIMAL + entry), "w.toml")
     assert message in str(exc.value) and "\n" not in str(exc.value)
     assert str(exc.value).startswith("world w.toml: ")

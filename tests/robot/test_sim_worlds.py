@@ -19,15 +19,16 @@ from tests.robot.test_sim_world import MINIMAL
 
 WORLDS = Path(__file__).resolve().parents[2] / "robot" / "sim" / "worlds"
 NEW_WORLDS = ("corridor", "hall", "lshape")
+ALL_WORLDS = ("office", *NEW_WORLDS)
 
 
-@pytest.mark.parametrize("name", NEW_WORLDS)
-def test_new_world_is_valid_and_its_people_and_doors_stay_clear(name: str) -> None:
+@pytest.mark.parametrize("name", ALL_WORLDS)
+def test_world_is_valid_and_its_people_and_doors_stay_clear(name: str) -> None:
     w = load_world(WORLDS / f"{name}.toml")
     assert w.name == name
     assert len(w.aps) >= 15 and {a.band for a in w.aps} == {"2.4", "5"}
     assert w.in_survey_area(w.start_pose.x, w.start_pose.y)
-    assert w.doors and w.people
+    assert w.people and (w.doors or name == "office")  # the office's doors are walls
     # every person, over a whole cycle, stays clear of walls and furniture (people walk through doors)
     for p in w.people:
         cycle = 2 * (p.length_m / p.speed_mps + p.pause_s) if p.speed_mps else 1.0

@@ -4,6 +4,8 @@ The X3 firmware keeps the last velocity forever (research/hardware.md §1.3), so
 DESIGN.md "Safety" live here, in one pure state machine:
 
 1. an e-stop latch outranks everything until it is released;
+   an autonomy hold (robot/supervision.py: presence lost, LiDAR dropout, stuck, ...) stops an
+   autonomous source until the operator resumes (`decide(..., hold=True)`);
 2. input silent past `safety.input_timeout_s` (pad unplugged, terminal gone, UI frozen) → zero;
 3. a disconnected source → zero;
 4. hold-to-run: without the deadman (when `safety.deadman_required`) → zero;
@@ -34,7 +36,7 @@ class SafetyDecision:
     """What the supervisor sent and why ("ok" when the request passed, else the zeroing rule)."""
 
     twist: Twist
-    reason: str  # "ok" | "estop" | "stale" | "disconnected" | "deadman" | "idle"
+    reason: str  # "ok" | "estop" | "hold" | "stale" | "disconnected" | "deadman" | "idle"
     clamped: bool = False
 
 
@@ -98,10 +100,14 @@ class SafetySupervisor:
         return self._last
 
     # ------------------------------------------------------------ the rule
-    def decide(self, state: TeleopState | None, requested: Twist, now_ns: int) -> SafetyDecision:
-        """Apply the rules in order of precedence and remember the decision."""
+    def decide(self, state: TeleopState | None, requested: Twist, now_ns: int,
+               hold: bool = False) -> SafetyDecision:
+        """Apply the rules in order of precedence and remember the decision (`hold`: an autonomy
+        hold applies to the source driving now)."""
         if self._estop_reason is not None:
             decision = SafetyDecision(ZERO_TWIST, "estop")
+        elif hold:
+            decision = SafetyDecision(ZERO_TWIST, "hold")
         elif state is None:
             decision = SafetyDecision(ZERO_TWIST, "idle")
         elif not state.connected:
@@ -139,7 +145,11 @@ def install_exit_stops(target: Any, signals: tuple[int, ...] | None = None) -> C
     if signals is None:
         signals = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s)
 
-    def close_target() -> None:
+    def close_target(why: str = "") -> None:
+        note = getattr(target, "note_exit", None)  # the bag and the log say why the robot stopped
+        if why and note is not None:
+            with contextlib.suppress(Exception):
+                note(why)
         with contextlib.suppress(Exception):
             target.close()
 
@@ -149,7 +159,10 @@ def install_exit_stops(target: Any, signals: tuple[int, ...] | None = None) -> C
         # Close from a helper thread: the main thread may be interrupted while holding a lock
         # the close needs (mid control tick or mid write); unwinding the SystemExit releases it.
         # Non-daemon, so the interpreter waits for the bag to be closed before exiting.
-        closer = threading.Thread(target=close_target, name="exit-stop", daemon=False)
+        why = signal.Signals(signum).name
+        if signum == getattr(signal, "SIGHUP", None):
+            why += " (terminal hangup: SSH dropped or terminal closed)"
+        closer = threading.Thread(target=close_target, args=(why,), name="exit-stop", daemon=False)
         closer.start()
         closer.join(timeout=0.5)
         raise SystemExit(128 + signum)

@@ -51,10 +51,12 @@ from robot.devices import (
     Twist,
     WifiScan,
 )
+from robot.governor import GovernorState, SpeedGovernor
 from robot.gridmode import GridCollector, GridPlan, GridProgress, event_data
 from robot.odometry import OdomSample, WheelImuOdometry, wrap_angle
 from robot.recorder import BagRecorder
 from robot.safety import SafetySupervisor
+from robot.supervision import AutonomySupervisor
 from robot.teleop import caps_from_config, clamp_gear, twist_from_teleop
 
 NS_PER_S = 1_000_000_000
@@ -115,6 +117,10 @@ class SessionStats:
     building: str | None = None
     floors_surveyed: int = 0  # floors with scans in this recording (or session), the current one included
     scans_all_floors: int = 0
+    governor: GovernorState | None = None  # the speed governor (robot/governor.py)
+    autonomy_hold: str = ""  # why the autopilot was stopped ("" = not held; robot/supervision.py)
+    presence_left_s: float | None = None  # until the presence key is due (autopilot with an operator)
+    autonomous: bool = False  # an autonomous source (the autopilot) is driving
 
 
 class OdometryOnlyEstimator:
@@ -136,6 +142,12 @@ class OdometryOnlyEstimator:
 
     def status(self) -> str:
         return "ok"
+
+
+def is_autonomous(source: Any) -> bool:
+    """Whether a teleop source drives by itself (the autopilot: name "autopilot" or `autonomous`)."""
+    return source is not None and (bool(getattr(source, "autonomous", False))
+                                   or getattr(source, "name", "") == "autopilot")
 
 
 def compose(a: Pose2D, b: Pose2D) -> Pose2D:
@@ -180,6 +192,11 @@ class SurveySession:
         self.free_floor = free_floor
         self._caps = caps_from_config(config.teleop)
         self.supervisor = SafetySupervisor(config.safety, self._caps)
+        self.governor = SpeedGovernor(config.survey.cell_size_m, config.survey.smear_cells)
+        self.supervision = AutonomySupervisor(config.safety, self.survey_area,
+                                              has_lidar=devices.lidar is not None)
+        """The stop rules of the autopilot (presence, UI, LiDAR, battery, stuck, bounds)."""
+        self._presence_pad: TeleopSource | None = None
         self.odometry = WheelImuOdometry(config.robot)
         self.odometry.reset(self.initial_pose)
         self._gear = clamp_gear(config.teleop.start_gear, config.teleop.gears)
@@ -284,6 +301,12 @@ class SurveySession:
             self._teleop_name = name
         if changed:
             self._emit("info", "teleop", f"driving with: {name}")
+        if is_autonomous(source):  # started by the operator: home is here, presence now
+            self.supervision.start(self.clock.now_ns(), self._map_pose)
+
+    def set_presence_pad(self, pad: TeleopSource | None) -> None:
+        """The gamepad whose deadman is the operator's presence while the autopilot drives."""
+        self._presence_pad = pad
 
     # ------------------------------------------------------------ control loop
     def control_tick(self) -> Twist:
@@ -304,10 +327,15 @@ class SurveySession:
         self._update_teleop_name(source)
         fraction = 1.0 if getattr(source, "full_scale", False) else self.config.teleop.gears[self._gear]
         requested = twist_from_teleop(state, fraction, self._caps) if state is not None else ZERO_TWIST
+        autonomous = is_autonomous(source)
+        requested = self.governor.limit(requested, self._governed(autonomous))
+        if autonomous:
+            self._supervise(now)
         with self._tick_lock:
             if self._closed:
                 return ZERO_TWIST
-            decision = self.supervisor.decide(state, requested, now)
+            hold = autonomous and self.supervision.held
+            decision = self.supervisor.decide(state, requested, now, hold=hold)
             self.devices.base.send_velocity(decision.twist)
             self._record("/cmd_vel", now, lambda: rosmsg.twist(decision.twist))
         if state is not None and (state.raw_axes or state.raw_buttons):
@@ -323,6 +351,64 @@ class SurveySession:
         self._check_recorder()
         self._check_wifi_link(now)
         return decision.twist
+
+    def _governed(self, autonomous: bool) -> bool:
+        """Whether the speed governor caps the source driving now ([survey] governor_*)."""
+        survey = self.config.survey
+        if autonomous:
+            return survey.governor_autopilot
+        mode = survey.governor_teleop
+        return mode == "always" or (mode == "recording" and self.recording)
+
+    def _supervise(self, now: int) -> None:
+        """The autopilot's stop rules (robot/supervision.py); a broken one holds it until resumed."""
+        sup = self.supervision
+        pad = self._presence_pad
+        if pad is not None:
+            try:
+                pad_state, _ = pad.poll(now)
+                sup.pad_presence(pad_state.connected and pad_state.deadman, now)
+            except Exception:  # a broken pad is no presence; the key still is
+                sup.pad_presence(False, now)
+        if sup.held:
+            return
+        why = sup.check(now, self._map_pose, self._last_cmd)
+        if why is not None:
+            self.hold_autonomy(why)
+
+    def hold_autonomy(self, reason: str) -> None:
+        """Stop the autopilot now and latch the hold until `resume_autonomy` (the operator)."""
+        if not self.supervision.hold(reason):
+            return
+        self.stop_base()
+        self._record_event("autonomy_stop", reason)
+        self._emit("warning", "safety", f"autopilot stopped: {reason}; press y to resume")
+
+    def resume_autonomy(self) -> bool:
+        """The operator resumes the autopilot after a hold (an explicit act, not a presence ping)."""
+        if not self.supervision.resume(self.clock.now_ns()):
+            return False
+        self._record_event("autonomy_resume")
+        self._emit("info", "safety", "autopilot resumed by the operator")
+        return True
+
+    def note_exit(self, why: str) -> None:
+        """The process is ending on a signal (`install_exit_stops`): stop, then record and log why."""
+        self.stop_base()
+        self._record_event("exit", why)
+        self._emit("warning", "safety", f"stopped: {why}")
+
+    def _record_speed_cap(self) -> None:
+        gov = self.governor.state()
+        t = self.clock.now_ns()
+        survey = self.config.survey
+        data = json.dumps({"cap_mps": round(gov.cap_mps, 4), "dwell_s": round(gov.dwell_s, 4),
+                           "measured": gov.measured, "smear_cells": survey.smear_cells,
+                           "cell_m": survey.cell_size_m, "autopilot": survey.governor_autopilot,
+                           "teleop": survey.governor_teleop}, separators=(",", ":"))
+        p = self._map_pose
+        self._record("/survey/speed_cap", t,
+                     lambda: rosmsg.survey_event(t, "speed_cap", gov.text, p.x, p.y, data))
 
     def _check_wifi_link(self, now: int) -> None:
         """A failing scanner (iw not allowed, its output not understood, ...) says why in the log,
@@ -465,6 +551,7 @@ class SurveySession:
             self._recorder = rec
         self._record("/tf_static", now, lambda: rosmsg.static_tf(now))
         self._record_event("start", path.name, json.dumps(self._source_info(), separators=(",", ":")))
+        self._record_speed_cap()
         if self._floor is not None:
             self._record_floor_event()
         self._emit("info", "recording", f"recording to {path}")
@@ -607,6 +694,7 @@ class SurveySession:
         elif isinstance(report, SpeedReport):
             self._battery_v = report.battery_v
             t = report.stamp_ns
+            self.supervision.battery(t, report.battery_v)
             if self._battery_rec_ns is None or t - self._battery_rec_ns >= _BATTERY_PERIOD_NS:
                 self._battery_rec_ns = t
                 self._record("/battery", t, lambda: rosmsg.battery(report))
@@ -614,6 +702,7 @@ class SurveySession:
     def _on_odom(self, sample: OdomSample) -> None:
         self.aggregates.add_distance(sample.distance_m - self._last_distance, sample.stamp_ns)
         self._last_distance = sample.distance_m
+        self.supervision.odometry(sample.distance_m)
         self._speed = math.hypot(sample.twist.vx, sample.twist.vy)
         self.estimator.update_odom(sample.stamp_ns, sample.pose)
         map_pose = compose(self._map_to_odom, sample.pose)
@@ -649,6 +738,8 @@ class SurveySession:
 
     def _on_scan(self, scan: WifiScan) -> None:
         self._record("/wifi/scan", scan.end_ns, lambda: rosmsg.wifi_scan(scan))
+        if self.governor.observe_scan(scan):
+            self._record_speed_cap()
         self.aggregates.add_scan(scan, self.pose_at)
         if not scan.bss:
             self._emit("warning", "scan", "WiFi scan heard no access point")
@@ -663,6 +754,7 @@ class SurveySession:
 
     def _on_lidar(self, scan: LaserScanData) -> None:
         self._latest_scan = scan
+        self.supervision.lidar_scan(scan.stamp_ns, scan.ranges)
         self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
         try:
             correction = self.estimator.update_scan(scan)
@@ -752,6 +844,10 @@ class SurveySession:
             building=self._building,
             floors_surveyed=len(set(by_floor) | {self._floor_key()}),
             scans_all_floors=sum(by_floor.values()),
+            governor=self.governor.state(),
+            autonomy_hold=self.supervision.hold_reason,
+            presence_left_s=self.supervision.presence_left_s(now) if is_autonomous(self._teleop) else None,
+            autonomous=is_autonomous(self._teleop),
         )
 
     # ------------------------------------------------------------ shutdown
@@ -784,4 +880,5 @@ class SurveySession:
         return self._closed
 
 
-__all__ = ["OdometryOnlyEstimator", "SessionEvent", "SessionStats", "SurveySession", "compose"]
+__all__ = ["OdometryOnlyEstimator", "SessionEvent", "SessionStats", "SurveySession", "compose",
+           "is_autonomous"]

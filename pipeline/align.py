@@ -173,6 +173,26 @@ def _windows(scans: WifiScans, t_rep: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return a, b, counts
 
 
+def dwell_windows(scans: WifiScans) -> tuple[np.ndarray, np.ndarray]:
+    """Per scan, its dwell: (first, last) seen time (ns) of the BSSs it heard (the header stamp
+    twice when it heard none)."""
+    a, b, _ = _windows(scans, representative_times(scans, "median_seen"))  # inside [first, last] seen
+    return a, b
+
+
+def label_smear_m(trajectory: Trajectory, a_ns: np.ndarray, b_ns: np.ndarray) -> np.ndarray:
+    """Distance travelled along `trajectory` between `a_ns` and `b_ns` (each pair; m): the arc
+    length of the piecewise linear pose track, clamped to its time span. A row's label smear when
+    [a, b] is its dwell: how far apart the places its RSSI values were measured at can lie."""
+    st = trajectory.stamps
+    if len(st) < 2:
+        return np.zeros(np.shape(a_ns))
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(trajectory.x), np.diff(trajectory.y)))])
+    rel = (st - st[0]).astype(float)
+    at = lambda t: np.interp((np.asarray(t, dtype=np.int64) - st[0]).astype(float), rel, cum)  # noqa: E731
+    return at(b_ns) - at(a_ns)
+
+
 def validity(
     trajectory: Trajectory, a_ns: np.ndarray, b_ns: np.ndarray, max_gap_s: float
 ) -> tuple[np.ndarray, np.ndarray]:

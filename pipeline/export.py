@@ -17,7 +17,9 @@ named after the CSV, so a folder holds many datasets):
   error against /sim/ground_truth when the bag has it.
 * `NAME.rows.csv` — per row: Timestamp, session (the bag's name), scan index, t_ns, pose_ns, dt_s,
   gap_s, n_aps, the RP pose, `floor`/`building` when the survey recorded floor events
-  (`pipeline.floors`), and (simulation) true_x/true_y and the label errors.
+  (`pipeline.floors`), `dwell_s` (first to last seen time of its BSSs) and `smear_m` (the distance
+  the pose track travelled in that dwell: the label smear; survey.json's `label_smear` summarises
+  it), and (simulation) true_x/true_y and the label errors.
 
 Several bags (`export_bags`, `wifi-survey export BAG1 BAG2 … -o NAME.csv`) give one dataset: each
 bag aligned on its own, the rows stacked over the union of the APs (`pipeline.dataset.merge_datasets`),
@@ -52,7 +54,9 @@ from pipeline.align import (
     AlignedScans,
     LabelError,
     align,
+    dwell_windows,
     label_error,
+    label_smear_m,
 )
 from pipeline.bagread import (
     EXCLUDED_KEYS,
@@ -170,6 +174,15 @@ def _stats(values: np.ndarray) -> dict[str, float]:
             "max": float(v.max())}
 
 
+def smear_summary(smear_m: np.ndarray, cell: float) -> dict[str, float]:
+    """survey.json's "label_smear": mean/median/p95/max of the rows' smear (m) and the mean and
+    p95 in cells (the speed governor's target: mean ≤ [survey] smear_cells)."""
+    out = _stats(smear_m)
+    if out:
+        out.update(mean_cells=out["mean"] / cell, p95_cells=out["p95"] / cell)
+    return out
+
+
 def excluded_counts(aligned: AlignedScans) -> dict[str, int]:
     """survey.json's "excluded_values": what reading the bag left out as impossible
     (`pipeline.limits`): scans, observations (by the value at fault) and pose samples."""
@@ -225,6 +238,9 @@ def session_part(
         if len(floors.distinct_floors()) > 1:
             floor_notes = ("rows of several floors: each floor's positions are in that floor's own "
                            "map frame",)
+    first_seen, last_seen = (w[aligned.scan_index] for w in dwell_windows(aligned.scans))
+    rows["dwell_s"] = (last_seen - first_seen) / NS_PER_S
+    rows["smear_m"] = label_smear_m(aligned.trajectory, first_seen, last_seen)
     err = None
     if truth is not None:
         err = label_error(aligned, truth)
@@ -258,6 +274,7 @@ def session_part(
         "path_length_m": aligned.trajectory.path_length_m(),
         "residual_dt_s": _stats(aligned.dt_s),
         "residual_gap_s": _stats(aligned.gap_s),
+        "label_smear": smear_summary(rows["smear_m"].to_numpy(dtype=float), cell),
         "ground_truth": (err.summary() or None) if err is not None else None,
         "floors": floors.summary() if floors is not None else None,
         "excluded_values": excluded_counts(aligned),
@@ -317,6 +334,8 @@ def merged_survey(parts: Sequence[SessionPart], names: Sequence[str], table: Fin
         "path_length_m": sum(s["path_length_m"] for s in surveys),
         "residual_dt_s": _stats(np.concatenate([p.aligned.dt_s for p in parts])),
         "residual_gap_s": _stats(np.concatenate([p.aligned.gap_s for p in parts])),
+        "label_smear": smear_summary(np.concatenate([p.table.extras["smear_m"].to_numpy(dtype=float)
+                                                     for p in parts]), cell),
         "ground_truth": ground_truth,
         "floors": floors.summary() if floors is not None else None,
         "excluded_values": _summed([s["excluded_values"] for s in surveys]),

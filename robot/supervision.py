@@ -14,7 +14,7 @@ stop, in this order:
   (the mean, because the pack sags for a moment under a load step);
 * stuck: linear motion commanded for `safety.stuck_s` while the odometry moved less than a
   quarter of it, or the LiDAR saw no motion (median range change between scans `stuck_s` apart
-  not above twice that of consecutive scans, i.e. noise: wheels slipping against an obstacle);
+  below LIDAR_STILL_M, i.e. noise: wheels slipping against an obstacle);
 * bounds: the pose more than `safety.bounds_margin_m` outside the operator's bounds polygon.
 
 A stop is a *hold*: it latches until `resume` (an explicit operator key, never the next presence
@@ -43,7 +43,9 @@ BATTERY_TREND_MIN_S = 30.0  # ... needing at least this much history
 RETURN_TIME_FACTOR = 1.5  # the way home is assumed to take 1.5 × path length / speed
 STUCK_MIN_CMD_MPS = 0.03  # slower commands are not "commanded motion"
 STUCK_MOVE_FRACTION = 0.25  # odometry must show at least this share of the commanded distance
-LIDAR_STILL_FLOOR_M = 0.005  # plus twice the scan-to-scan change (the range noise) = "no motion"
+# "no LiDAR motion": median range change between scans stuck_s apart below this (the S2's range noise
+# gives ≈ 1.5 cm; a turn changes every beam, so turning never looks still)
+LIDAR_STILL_M = 0.03
 
 
 def distance_outside(x: float, y: float, poly: Sequence[tuple[float, float]]) -> float:
@@ -291,13 +293,10 @@ class AutonomySupervisor:
         if moved < STUCK_MOVE_FRACTION * commanded:
             return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                     f"odometry moved {moved:.2f} m")
-        if self.has_lidar and len(self._scans) >= 3:
+        if self.has_lidar and len(self._scans) >= 2:
             t_now, r_now = self._scans[-1]
             old = next((s for s in reversed(self._scans) if s[0] <= t_now - window), None)
-            if old is not None:
-                noise = range_change_m(r_now, self._scans[-2][1])
-                change = range_change_m(r_now, old[1])
-                if change <= 2 * noise + LIDAR_STILL_FLOOR_M:
+            if old is not None and range_change_m(r_now, old[1]) < LIDAR_STILL_M:
                     return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                             f"the LiDAR saw no motion (wheels slipping?)")
         return None

@@ -61,11 +61,16 @@ class GovernorState:
     applies: bool  # the cap applies to the source driving now (autopilot / teleop per config)
 
     @property
-    def text(self) -> str:
-        """`speed cap 0.16 m/s: scan dwell 1.04 s` (the TUI's status line and the bag's label)."""
+    def short(self) -> str:
+        """`0.16 m/s: scan dwell 1.04 s` (the TUI's status row "cap")."""
         dwell = f"dwell {self.dwell_s:.2f} s"
         why = f"scan {dwell}" if self.measured else f"no scan yet, assumed {dwell}"
-        return f"speed cap {self.cap_mps:.2f} m/s: {why}"
+        return f"{self.cap_mps:.2f} m/s: {why}"
+
+    @property
+    def text(self) -> str:
+        """`speed cap 0.16 m/s: scan dwell 1.04 s` (the log's and the bag's label)."""
+        return f"speed cap {self.short}"
 
 
 class SpeedGovernor:
@@ -84,7 +89,6 @@ class SpeedGovernor:
         self._dwells: deque[float] = deque(maxlen=DWELL_WINDOW)
         self._lock = threading.Lock()
         self._limiting = False
-        self._applies = False
 
     @property
     def dwell_s(self) -> float:
@@ -105,16 +109,16 @@ class SpeedGovernor:
 
     def limit(self, cmd: Twist, applies: bool) -> Twist:
         """The command with its linear speed capped (unchanged when the cap does not apply)."""
-        out, cut = cap_twist(cmd, self.cap_mps) if applies else (cmd, False)
-        self._limiting, self._applies = cut, applies
+        out, self._limiting = cap_twist(cmd, self.cap_mps) if applies else (cmd, False)
         return out
 
-    def state(self) -> GovernorState:
+    def state(self, applies: bool) -> GovernorState:
+        """The snapshot; `applies`: whether the cap applies to the source driving now."""
         with self._lock:
             measured = bool(self._dwells)
         dwell = self.dwell_s
         return GovernorState(speed_cap_mps(dwell, self.cell_m, self.smear_cells), dwell, measured,
-                             self._limiting, self._applies)
+                             self._limiting and applies, applies)
 
 
 __all__ = ["DWELL_WINDOW", "PRIOR_DWELL_S", "GovernorState", "SpeedGovernor", "cap_twist",

@@ -399,7 +399,7 @@ class SurveySession:
         self._emit("warning", "safety", f"stopped: {why}")
 
     def _record_speed_cap(self) -> None:
-        gov = self.governor.state()
+        gov = self.governor.state(self._governed(is_autonomous(self._teleop)))
         t = self.clock.now_ns()
         survey = self.config.survey
         data = json.dumps({"cap_mps": round(gov.cap_mps, 4), "dwell_s": round(gov.dwell_s, 4),
@@ -844,7 +844,7 @@ class SurveySession:
             building=self._building,
             floors_surveyed=len(set(by_floor) | {self._floor_key()}),
             scans_all_floors=sum(by_floor.values()),
-            governor=self.governor.state(),
+            governor=self.governor.state(self._governed(is_autonomous(self._teleop))),
             autonomy_hold=self.supervision.hold_reason,
             presence_left_s=self.supervision.presence_left_s(now) if is_autonomous(self._teleop) else None,
             autonomous=is_autonomous(self._teleop),

@@ -56,6 +56,9 @@ class AppOptions:
     start_runner: bool = True  # False: the caller advances the simulator (tests, snapshots)
     out_dir: Path | None = None  # where CSVs/models go (default: next to the bag)
     color_depth: str | None = None  # "truecolor" | "256" | "16"; None = what the terminal reports
+    # the autopilot's operator rules (presence key, UI heartbeat; robot/supervision.py); None: armed
+    # when the app runs the real-time control loop (tests that advance simulated time arm them themselves)
+    operator_rules: bool | None = None
 
 
 class EventRelay:

@@ -33,10 +33,10 @@ def test_dwell_is_the_scan_window_or_the_wider_spread_of_its_seen_times() -> Non
 def test_cap_from_a_measured_dwell_exact_numbers() -> None:
     gov = SpeedGovernor(cell_m=0.33, smear_cells=0.5)
     assert gov.cap_mps == pytest.approx(0.165 / PRIOR_DWELL_S)  # nothing measured yet
-    assert gov.state().text == "speed cap 0.17 m/s: no scan yet, assumed dwell 1.00 s"
+    assert gov.state(True).text == "speed cap 0.17 m/s: no scan yet, assumed dwell 1.00 s"
     assert gov.observe_scan(scan(0.0, 1.04, (0.1, 0.9)))
     assert gov.cap_mps == pytest.approx(0.165 / 1.04)  # 0.158653...
-    assert gov.state().text == "speed cap 0.16 m/s: scan dwell 1.04 s"
+    assert gov.state(True).text == "speed cap 0.16 m/s: scan dwell 1.04 s"
     # the longest of the last five scans sets it: a short scan does not raise the cap
     assert not gov.observe_scan(scan(2.0, 2.4, (2.1, 2.3)))
     assert gov.cap_mps == pytest.approx(0.165 / 1.04)

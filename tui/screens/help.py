@@ -34,6 +34,8 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("[ ]", "previous / next AP (its heatmap);  s  sort the AP table"),
         ("g", "ground-truth grid mode;  enter  take the grid point here"),
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),
+        ("p", "autopilot: I'm here (press at least every [safety] presence_timeout_s, or hold the pad's LB)"),
+        ("y", "autopilot: resume after a stop rule stopped it (the log says why)"),
     )),
     ("Model", (
         ("e", "export: align the last bag → fingerprint CSV"),

@@ -46,6 +46,7 @@ DRIVE_KEYS: dict[str, str] = {
     "up": "i", "down": ",", "left": "j", "right": "l", "shift+left": "J", "shift+right": "L",
 }  # fmt: skip
 
+HEARTBEAT_S = 0.1  # the UI heartbeat (safety.ui_timeout_s is 0.4 s by default)
 TRAIL_POINTS = 600
 LIDAR_OCCUPIED = 0.65  # occupancy probability drawn as a wall
 VIEW_MARGIN_M = 1.0  # map view: the survey area plus this, grown to keep the robot in view
@@ -77,6 +78,8 @@ class SurveyScreen(Screen[None]):
         Binding("f", "floor", "Floor", id="floor", show=False),  # the status row names the key
         Binding("g", "grid_mode", "Grid", id="grid", show=False),
         Binding("a", "autopilot", "Autopilot", id="autopilot", show=False),
+        Binding("p", "presence", "I'm here", id="presence", show=False),  # the autopilot's presence key
+        Binding("y", "resume", "Resume", id="resume", show=False),  # resume the autopilot after a stop
         Binding("enter", "grid_point", "Take pt", id="grid_point"),
         Binding("w", "results", "Results", id="results", show=False),
         Binding("question_mark", "help", "Help", key_display="?", id="help"),
@@ -142,6 +145,14 @@ class SurveyScreen(Screen[None]):
         self.query_one("#log").border_title = "log"
         self.refresh_view()
         self.set_interval(1.0 / self.app.options.refresh_hz, self.refresh_view)
+        rules = self.app.options.operator_rules
+        if self.app.options.start_runner if rules is None else rules:
+            self.session.supervision.arm_operator(self.backend.clock.now_ns())
+        self.set_interval(HEARTBEAT_S, self.heartbeat)
+
+    def heartbeat(self) -> None:
+        """The UI's event loop is alive: the autopilot stops when these stop (a frozen UI)."""
+        self.session.supervision.ui_heartbeat(self.backend.clock.now_ns())
 
     @property
     def backend(self) -> Any:
@@ -267,6 +278,8 @@ class SurveyScreen(Screen[None]):
             self.notify(message.text, title="teleop source", severity="warning", timeout=6, markup=False)
         elif message.kind == "estop" or message.level == "error":
             self.notify(message.text, title=message.kind, severity="error", timeout=6, markup=False)
+        elif message.kind == "safety" and message.text.startswith("autopilot stopped"):
+            self.notify(message.text, title="autopilot", severity="warning", timeout=10, markup=False)
 
     def note(self, text: str, level: str = "info") -> None:
         """The app's own log line (not from the session)."""
@@ -300,9 +313,19 @@ class SurveyScreen(Screen[None]):
             return
         from robot.autopilot import Autopilot
 
+        self.session.set_presence_pad(getattr(self.backend.teleop, "gamepad", None))
         self.session.set_teleop(Autopilot(self.backend.world, self.backend.config, self.session.current_pose))
         self.autopilot = True
         self.note("autopilot on: covering the survey area (any drive key or a takes over, space stops)")
+
+    def action_presence(self) -> None:
+        """The operator is watching: the autopilot may keep driving (due every presence_timeout_s)."""
+        self.session.supervision.presence(self.backend.clock.now_ns())
+
+    def action_resume(self) -> None:
+        """Resume the autopilot after a stop rule held it (never the presence key's doing)."""
+        if self.session.resume_autonomy():
+            self.note("autopilot resumed")
 
     def _manual(self, text: str) -> None:
         self.session.set_teleop(self.backend.teleop)

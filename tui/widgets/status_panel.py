@@ -101,6 +101,16 @@ def format_status(stats: Any, now_ns: int, *, gears: int = 3, task: str = "", gr
         held = ("●", "bold green") if stats.deadman else ("○", "dim")
         reason = getattr(stats, "safety_reason", "")
         t.add_row("cmd", Text.assemble(f"{cmd.vx:+.2f} {cmd.vy:+.2f} {cmd.wz:+.2f} ", held, f" {reason}"))
+    gov = getattr(stats, "governor", None)
+    if gov is not None and gov.applies:  # the speed governor: bold while it cuts the command
+        t.add_row(Text("cap", "bold yellow" if gov.limiting else "dim"),
+                  Text(gov.short, "bold yellow" if gov.limiting else "dim"))
+    hold = getattr(stats, "autonomy_hold", "")
+    if hold:
+        t.add_row(Text("AUTO", "bold white on red"), Text(f"stopped: {hold} (y resumes)", "bold red"))
+    elif getattr(stats, "autonomous", False) and getattr(stats, "presence_left_s", None) is not None:
+        left = max(0.0, stats.presence_left_s)
+        t.add_row("auto", Text(f"presence key p due in {left:.0f} s", "bold yellow" if left < 2 else ""))
     if grid:
         t.add_row(Text("grid", "bold magenta"), Text(grid, "bold magenta"))
     if task:

@@ -366,10 +366,13 @@ class SurveySession:
         pad = self._presence_pad
         if pad is not None:
             try:
-                pad_state, _ = pad.poll(now)
+                pad_state, pad_events = pad.poll(now)
                 sup.pad_presence(pad_state.connected and pad_state.deadman, now)
             except Exception:  # a broken pad is no presence; the key still is
+                pad_events = []
                 sup.pad_presence(False, now)
+            for ev in pad_events:  # its e-stop button works while the autopilot drives
+                self._handle_teleop_event(ev)
         if sup.held:
             return
         why = sup.check(now, self._map_pose, self._last_cmd)

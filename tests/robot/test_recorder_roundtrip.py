@@ -50,6 +50,8 @@ def write_one_of_each(path: Path, storage: str, n_cmd: int = 500) -> dict[str, i
     rec.write("/joy", T0, rosmsg.joy(T0, (0.5, -1.0), (1, 0, 1)))
     rec.write("/survey/pose", T0, rosmsg.pose_stamped(T0, Pose2D(3.0, 1.0, -1.0)))
     rec.write("/survey/event", T0, rosmsg.survey_event(T0, "mark", "door", 3.0, 1.0, '{"k": 1}'))
+    cap = rosmsg.survey_event(T0, "speed_cap", "speed cap 0.16 m/s: scan dwell 1.04 s", 3.0, 1.0, "{}")
+    rec.write("/survey/speed_cap", T0, cap)
     rec.write("/battery", T0, rosmsg.battery(SpeedReport(T0, 0, 0, 0, 11.7)))
     gt = GroundTruth(T0, Pose2D(9.0, 2.0, math.pi), Twist(0.1, 0.0, 0.0))
     rec.write("/sim/ground_truth", T0, rosmsg.ground_truth(gt))

@@ -34,9 +34,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import statistics
-import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -50,6 +47,8 @@ from benchmarks.reliability.stop_latency import (
     fault_process,
     first_stop_after,
     moved_after,
+    run_trials,
+    summary,
     wait_until,
 )
 from robot.config import Config, replace_section
@@ -245,31 +244,13 @@ def main() -> None:
     unknown = set(rules) - set(RULES)
     if unknown:
         ap.error(f"unknown rules: {', '.join(sorted(unknown))}")
-    table: dict[str, list[Measurement]] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for rule in rules:
-            for i in range(args.trials):
-                for _attempt in range(3):
-                    m = measure(rule, Path(tmp))
-                    if not m.setup_failed:
-                        break
-                    print(f"  {rule:14s} trial {i + 1}: setup failed ({m.note}), retrying", file=sys.stderr)
-                table.setdefault(rule, []).append(m)
-                lat = "none" if m.latency_s is None else f"{m.latency_s * 1000:.0f} ms"
-                print(f"  {rule:14s} trial {i + 1}: {lat:>8s} {'ok' if m.ok else 'FAIL'} {m.note}",
-                      file=sys.stderr, flush=True)
+    table = run_trials(rules, args.trials, measure)
     print(f"| rule | trials | median | worst | ≤ {BOUND_S} s | reason named |")
     print("|---|---|---|---|---|---|")
-    out = {}
-    for rule, ms in table.items():
-        lats = [m.latency_s for m in ms if m.latency_s is not None]
-        med = statistics.median(lats) if lats else float("nan")
-        worst = max(lats) if len(lats) == len(ms) else float("inf")
-        ok = all(m.ok for m in ms)
-        notes = sorted({m.note for m in ms if m.note})
-        out[rule] = {"trials": len(ms), "median_s": med, "worst_s": worst, "ok": ok, "notes": notes}
-        print(f"| {rule} | {len(ms)} | {med * 1000:.0f} ms | {worst * 1000:.0f} ms | "
-              f"{'yes' if ok else 'NO'} | {notes[0] if notes else ''} |")
+    out = {rule: summary(ms) for rule, ms in table.items()}
+    for rule, r in out.items():
+        print(f"| {rule} | {r['trials']} | {r['median_s'] * 1000:.0f} ms | {r['worst_s'] * 1000:.0f} ms | "
+              f"{'yes' if r['ok'] else 'NO'} | {r['notes'][0] if r['notes'] else ''} |")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
 

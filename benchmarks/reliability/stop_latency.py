@@ -474,6 +474,34 @@ def measure(fault: str, tmp: Path) -> Measurement:
     return fault_pad(fault)
 
 
+def run_trials(names: list[str], trials: int, measure_one: Callable[[str, Path], Measurement]
+               ) -> dict[str, list[Measurement]]:
+    """`trials` measurements of each name (a rig that failed to start is retried twice), each
+    printed to stderr as it comes."""
+    table: dict[str, list[Measurement]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            for i in range(trials):
+                for _attempt in range(3):  # a loaded machine may fail to start the rig: retry
+                    m = measure_one(name, Path(tmp))
+                    if not m.setup_failed:
+                        break
+                    print(f"  {name:18s} trial {i + 1}: setup failed ({m.note}), retrying", file=sys.stderr)
+                table.setdefault(name, []).append(m)
+                lat = "none" if m.latency_s is None else f"{m.latency_s * 1000:.0f} ms"
+                print(f"  {name:18s} trial {i + 1}: {lat:>8s} {'ok' if m.ok else 'FAIL'} {m.note}",
+                      file=sys.stderr, flush=True)
+    return table
+
+
+def summary(ms: list[Measurement]) -> dict:
+    """Trials, median and worst latency (inf when one trial had no stop), all ok, the notes."""
+    lats = [m.latency_s for m in ms if m.latency_s is not None]
+    return {"trials": len(ms), "median_s": statistics.median(lats) if lats else float("nan"),
+            "worst_s": max(lats) if len(lats) == len(ms) else float("inf"), "ok": all(m.ok for m in ms),
+            "notes": sorted({m.note for m in ms if m.note})}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=5)
@@ -484,29 +512,12 @@ def main() -> None:
     unknown = set(faults) - set(ALL_FAULTS)
     if unknown:
         ap.error(f"unknown faults: {', '.join(sorted(unknown))}")
-    table: dict[str, list[Measurement]] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for fault in faults:
-            for i in range(args.trials):
-                for _attempt in range(3):  # a loaded machine may fail to start the rig: retry
-                    m = measure(fault, Path(tmp))
-                    if not m.setup_failed:
-                        break
-                    print(f"  {fault:18s} trial {i + 1}: setup failed ({m.note}), retrying", file=sys.stderr)
-                table.setdefault(fault, []).append(m)
-                lat = "none" if m.latency_s is None else f"{m.latency_s * 1000:.0f} ms"
-                print(f"  {fault:18s} trial {i + 1}: {lat:>8s} {'ok' if m.ok else 'FAIL'} {m.note}",
-                      file=sys.stderr, flush=True)
+    table = run_trials(faults, args.trials, measure)
     print(f"{'fault':18s} {'trials':>6s} {'median':>9s} {'worst':>9s}  within {BOUND_S} s")
-    out = {}
-    for fault, ms in table.items():
-        lats = [m.latency_s for m in ms if m.latency_s is not None]
-        med = statistics.median(lats) if lats else float("nan")
-        worst = max(lats) if len(lats) == len(ms) else float("inf")
-        ok = all(m.ok for m in ms)
-        out[fault] = {"trials": len(ms), "median_s": med, "worst_s": worst, "ok": ok,
-                      "notes": sorted({m.note for m in ms if m.note})}
-        print(f"{fault:18s} {len(ms):6d} {med * 1000:7.0f}ms {worst * 1000:7.0f}ms  {'yes' if ok else 'NO'}")
+    out = {fault: summary(ms) for fault, ms in table.items()}
+    for fault, r in out.items():
+        print(f"{fault:18s} {r['trials']:6d} {r['median_s'] * 1000:7.0f}ms {r['worst_s'] * 1000:7.0f}ms  "
+              f"{'yes' if r['ok'] else 'NO'}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
 

@@ -43,7 +43,7 @@ def _speed_cap_check(bag: Path):
         data = json.loads(msgs[-1].data)
         want = 0.25 * 0.33 / data["dwell_s"]
         if data["smear_cells"] != 0.25 or abs(data["cap_mps"] - want) > 1e-3:
-            return f"cap {data['cap_mps']} for dwell {data['dwell_s']} is not 0.25 × 0.33 m / dwell ({want:.4f})"
+            return f"cap {data['cap_mps']} for dwell {data['dwell_s']} is not 0.25 cell / dwell ({want:.4f})"
         if not msgs[-1].label.startswith(f"speed cap {data['cap_mps']:.2f} m/s: scan dwell"):
             return f"label {msgs[-1].label!r}"
         return None

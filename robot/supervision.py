@@ -46,6 +46,7 @@ STUCK_MOVE_FRACTION = 0.25  # odometry must show at least this share of the comm
 # "no LiDAR motion": median range change between scans stuck_s apart below this (the S2's range noise
 # gives ≈ 1.5 cm; a turn changes every beam, so turning never looks still)
 LIDAR_STILL_M = 0.03
+STILL_BEAM_STEP = 8  # every 8th beam (≈ 400 of the S2's 3200): the median is as robust, 8× cheaper
 
 
 def distance_outside(x: float, y: float, poly: Sequence[tuple[float, float]]) -> float:
@@ -59,10 +60,11 @@ def distance_outside(x: float, y: float, poly: Sequence[tuple[float, float]]) ->
     return float(np.hypot(a[:, 0] + t * d[:, 0] - x, a[:, 1] + t * d[:, 1] - y).min())
 
 
-def range_change_m(a: np.ndarray, b: np.ndarray) -> float:
-    """Median |a − b| over the beams finite in both scans (inf: nothing comparable)."""
+def range_change_m(a: np.ndarray, b: np.ndarray, step: int = 1) -> float:
+    """Median |a − b| over the beams finite in both scans, every `step`-th (inf: nothing comparable)."""
     if a.shape != b.shape:
         return math.inf
+    a, b = a[::step], b[::step]
     ok = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
     return float(np.median(np.abs(a[ok] - b[ok]))) if ok.any() else math.inf
 
@@ -100,6 +102,7 @@ class AutonomySupervisor:
         self._heartbeat_ns: int | None = None
         self._lidar_ns: int | None = None
         self._scans: deque[tuple[int, np.ndarray]] = deque()
+        self._still_for: tuple[int | None, bool] = (None, False)  # (scan stamp, LiDAR still) cache
         self._volts: deque[tuple[int, float]] = deque()
         self._volt_means: deque[tuple[float, float]] = deque()  # (t s, mean V) per second
         self._volt_bucket: list[float] = []
@@ -253,7 +256,7 @@ class AutonomySupervisor:
                 if now_ns - last > cfg.lidar_timeout_s * NS_PER_S:
                     return f"LiDAR dropout: no scan for {(now_ns - last) / NS_PER_S:.2f} s"
             if self._volts:
-                volts = float(np.mean([v for _, v in self._volts]))
+                volts = sum(v for _, v in self._volts) / len(self._volts)
                 if volts < cfg.battery_stop_v:
                     return f"low battery: {volts:.2f} V < {cfg.battery_stop_v:g} V"
             stuck = self._stuck(now_ns)
@@ -293,13 +296,23 @@ class AutonomySupervisor:
         if moved < STUCK_MOVE_FRACTION * commanded:
             return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                     f"odometry moved {moved:.2f} m")
-        if self.has_lidar and len(self._scans) >= 2:
-            t_now, r_now = self._scans[-1]
-            old = next((s for s in reversed(self._scans) if s[0] <= t_now - window), None)
-            if old is not None and range_change_m(r_now, old[1]) < LIDAR_STILL_M:
+        if self.has_lidar and self._lidar_still():
                     return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                             f"the LiDAR saw no motion (wheels slipping?)")
         return None
+
+    def _lidar_still(self) -> bool:
+        """The newest scan's median range change against the one `stuck_s` before it is below
+        LIDAR_STILL_M (computed once per new scan: the control loop ticks faster than the LiDAR)."""
+        if len(self._scans) < 2:
+            return False
+        t_now, r_now = self._scans[-1]
+        if self._still_for[0] != t_now:
+            window = int(self.config.stuck_s * NS_PER_S)
+            old = next((s for s in reversed(self._scans) if s[0] <= t_now - window), None)
+            change = range_change_m(r_now, old[1], STILL_BEAM_STEP) if old is not None else math.inf
+            self._still_for = (t_now, change < LIDAR_STILL_M)
+        return self._still_for[1]
 
     # ------------------------------------------------------------ battery-aware return
     def discharge_v_per_s(self) -> float | None:

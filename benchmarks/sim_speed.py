@@ -62,7 +62,7 @@ def main() -> None:
             for name in STAGES:
                 setattr(session, name, timed(name, getattr(session, name)))
             session.start()
-            pilot = Autopilot(parts.world, config, session.current_pose)
+            pilot = Autopilot.for_session(session)
             pilot.poll = timed("autopilot", pilot.poll)  # type: ignore[method-assign]
             session.set_teleop(pilot)
             session.control_tick = timed("control_tick", session.control_tick)  # type: ignore[method-assign]

@@ -18,6 +18,7 @@ from pipeline.grid import CellAccumulator, GridSpec
 from robot.devices import Pose2D, WifiScan
 
 NS_PER_S = 1_000_000_000
+TARGET_SHARE = 0.95  # "time to target": when this share of the reachable cells has its scans
 
 
 
@@ -62,6 +63,38 @@ class Coverage:
         return self.covered_cells / n if n else 0.0
 
 
+@dataclass(frozen=True)
+class CoverageQuality:
+    """How well the reachable cells are sampled (the coverage report)."""
+
+    target: int  # scans per cell wanted
+    cells: int  # reachable cells
+    at_target: int  # of them, cells with ≥ target scans
+    min_scans: int
+    median_scans: float
+    cv: float  # coefficient of variation of the scans per reachable cell (std / mean; 0 when none)
+
+    @property
+    def fraction(self) -> float:
+        return self.at_target / self.cells if self.cells else 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"target_scans_per_cell": self.target, "reachable_cells": self.cells,
+                "cells_at_target": self.at_target, "coverage_at_target": round(self.fraction, 4),
+                "scans_per_cell_min": self.min_scans, "scans_per_cell_median": self.median_scans,
+                "scans_per_cell_cv": round(self.cv, 4)}
+
+
+def coverage_quality(counts: np.ndarray, reachable: np.ndarray, target: int) -> CoverageQuality:
+    """The report over the `reachable` cells of `counts` (scans per cell)."""
+    c = np.asarray(counts, dtype=float)[np.asarray(reachable, dtype=bool)]
+    if c.size == 0:
+        return CoverageQuality(target, 0, 0, 0, 0.0, 0.0)
+    mean = float(c.mean())
+    return CoverageQuality(target, int(c.size), int((c >= target).sum()), int(c.min()), float(np.median(c)),
+                           float(c.std() / mean) if mean > 0 else 0.0)
+
+
 def polygon_mask(spec: GridSpec, polygon: list[tuple[float, float]] | np.ndarray | None) -> np.ndarray:
     """(ny, nx) mask of cells whose centre lies inside `polygon` (all True when None)."""
     if polygon is None or len(polygon) < 3:
@@ -88,9 +121,11 @@ class LiveAggregates:
         surveyable: (ny, nx) mask of the cells that count for coverage (survey area ∩ free floor).
     """
 
-    def __init__(self, spec: GridSpec, surveyable: np.ndarray | None = None) -> None:
+    def __init__(self, spec: GridSpec, surveyable: np.ndarray | None = None, target: int = 3) -> None:
         self.spec = spec
         self.surveyable = np.ones(spec.shape, bool) if surveyable is None else surveyable.astype(bool)
+        self.target = target  # scans per cell wanted (coverage quality)
+        self._target_ns: int | None = None  # when TARGET_SHARE of the cells first had `target` scans
         self._lock = threading.Lock()
         self._coverage = CellAccumulator(spec)
         self._heat: dict[str, CellAccumulator] = {}
@@ -113,6 +148,9 @@ class LiveAggregates:
             if rp is not None:
                 self._coverage.add(rp.x, rp.y, 1.0)
                 self._samples.append((rp.x, rp.y))
+                if self._target_ns is None and coverage_quality(
+                        self._coverage.count, self.surveyable, self.target).fraction >= TARGET_SHARE:
+                    self._target_ns = scan.end_ns
             for b, pose in placed:
                 row = self._aps.get(b.bssid)
                 if row is None:
@@ -181,6 +219,18 @@ class LiveAggregates:
         """Samples per cell (a copy) with the surveyable mask."""
         with self._lock:
             return Coverage(self.spec, self._coverage.count.copy(), self.surveyable.copy())
+
+    def quality(self) -> CoverageQuality:
+        """The coverage report over the surveyable cells, at `target` scans per cell."""
+        with self._lock:
+            return coverage_quality(self._coverage.count, self.surveyable, self.target)
+
+    def time_to_target_s(self) -> float | None:
+        """Seconds from the first sample until `TARGET_SHARE` of the cells had `target` scans."""
+        with self._lock:
+            if self._target_ns is None or self._first_ns is None:
+                return None
+            return (self._target_ns - self._first_ns) / NS_PER_S
 
     def rp_per_m2(self) -> float:
         """Reference points per covered square metre."""

@@ -1,270 +1,173 @@
-"""The autopilot: a TeleopSource that drives a coverage path like a careful operator would.
+"""The autopilot: a TeleopSource that explores and covers the operator's area from what it senses.
 
-Planning (once per pass, on the world's map): the survey area's free floor on a fine grid, with
-furniture and walls inflated by the robot radius plus a safety margin; then a greedy boustrophedon
-over the coverage cells (`survey.cell_size_m`, the grid the live coverage view uses): continue
-along the row (the room's long side) while the next cell is unvisited and in line of sight, else
-step to the next row and reverse, else take the shortest A* path (around furniture, shortened by
-line of sight) to one of the nearest unvisited cells. Following: pure pursuit on the robot's
-*estimated* pose (odometry or the scan matcher, never ground truth), turning to face the direction
-of travel (mecanum wheels slip most when strafing), at `survey.survey_speed`. It holds the deadman
-while it drives; when a pass is done it plans the next one from where it is (the survey loops).
+It knows only what a real robot knows (`Sensing`): its estimated pose, the latest lidar scan, an
+occupancy map (the pose estimator's live map, a saved map, or — odometry only — one it builds
+itself from the scans), and the WiFi scans counted per coverage cell. It never sees the
+simulator's world (tests/robot/test_autopilot_sensing.py proves it).
+
+Once a second (`REPLAN_S`) it classifies the map on its 5 cm grid (robot/exploration.py):
+walls and everything outside the bounds inflated by the robot radius + `margin_m`, then
+
+1. explore: while a frontier (known free next to unknown, inside the bounds) is reachable, drive
+   to the nearest standpoint that sees it; a frontier that cannot be reached, or that stays one
+   after the robot stood there, is dropped and reported;
+2. cover: a greedy boustrophedon over the reachable coverage cells (`survey.cell_size_m`) still
+   short of `survey.samples_per_cell` scans, driven at the speed that gives a cell its missing
+   scans while the robot crosses it (cell / (missing × scan period), at most `survey.survey_speed`);
+   when the route ends (or is blocked, or the map changed under it) it plans the cells still short;
+3. done: every reachable cell has its scans: stand still and say so.
+
+Following: pure pursuit on the estimated pose, facing the direction of travel or its opposite
+(mecanum wheels slip most when strafing), with a lidar guard that never drives toward anything
+within the robot radius + `AVOID_M`. Its commands go through the session's safety path as any
+operator's do; it holds the deadman while it drives.
 """
 
 from __future__ import annotations
 
 import bisect
-import heapq
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from pipeline.grid import GridSpec
+from pipeline.slam.occupancy import OccupancyGrid
+from pipeline.slam.scan import scan_points
 from robot.config import Config
 from robot.devices import LaserScanData, LinkState, LinkStatus, Pose2D, TeleopEvent, TeleopState
+from robot.exploration import (
+    Cell,
+    MapView,
+    PlanGrid,
+    Point,
+    astar,
+    cell_targets,
+    coverage_cells,
+    frontier_goal,
+    plan_map,
+    reachable_mask,
+    sweep_route,
+)
 
 NS_PER_S = 1_000_000_000
 ROBOT_RADIUS_M = 0.17  # X3 chassis half-diagonal (≈ 0.30 × 0.23 m body), for inflation
-SAFETY_MARGIN_M = 0.10  # extra clearance so odometry drift does not hit furniture
-PLAN_RES_M = 0.05
+SAFETY_MARGIN_M = 0.03  # extra clearance on the 5 cm map (a wall's cells need the robot within 0.33 m)
 LOOKAHEAD_M = 0.30
 MAX_TURN_RATE = 1.5  # rad/s while following (the teleop cap)
 MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration accurate)
 HEADING_GAIN = 3.0
-MIN_PIECE_M = 0.15  # lane pieces shorter than this are not worth driving
 REVERSE_SWITCH_RAD = math.radians(110)  # heading error that flips forward ↔ reverse driving
 AVOID_M = 0.05  # lidar guard: clearance kept beyond the robot radius
 LASER_X_M = 0.0435  # base_link → laser (URDF)
-STUCK_S = 6.0  # no progress along the path for this long → skip ahead
+ARRIVE_WAIT_S = 2.0  # at a standpoint, the frontier has this long to disappear
+STUCK_S = 6.0  # no progress along the route for this long → give up its goal
+REPLAN_S = 1.0  # map refresh and replanning period (simulated / robot time)
+OWN_MAP_MAX_RANGE_M = 8.0  # farther returns add little to a room's map and cost the most
+OWN_MAP_S = 0.5  # odometry only: insert a lidar scan into the autopilot's own map this often
+BOUNDS_MARGIN_M = 0.5  # the planning window: the bounds' box plus this
+MIN_SPEED = 0.05  # m/s: slowest lane speed (a cell missing many scans is finished on later passes)
 
 
 @dataclass(frozen=True)
-class PlanGrid:
-    """Free floor on a fine grid: cell (ix, iy) centre = (x0 + (ix+.5)·res, y0 + (iy+.5)·res)."""
+class Sensing:
+    """What the autopilot may know — nothing of the simulator.
 
-    x0: float
-    y0: float
-    res: float
-    free: np.ndarray  # (ny, nx) bool
+    Attributes:
+        pose: the best estimated pose in `map`.
+        scan: the newest lidar scan (None before the first, or without a lidar).
+        occupancy: the live occupancy map (spec, probability; 0.5 = unknown), e.g. the scan
+            matcher's; None: the autopilot maps the scans itself at the estimated pose.
+        counts: WiFi scans per coverage cell (spec, (ny, nx) counts); None: no coverage phase.
+    """
 
-    def cell(self, x: float, y: float) -> tuple[int, int]:
-        return math.floor((x - self.x0) / self.res), math.floor((y - self.y0) / self.res)
-
-    def centre(self, ix: int, iy: int) -> tuple[float, float]:
-        return self.x0 + (ix + 0.5) * self.res, self.y0 + (iy + 0.5) * self.res
-
-    def is_free(self, x: float, y: float) -> bool:
-        ix, iy = self.cell(x, y)
-        ny, nx = self.free.shape
-        return 0 <= ix < nx and 0 <= iy < ny and bool(self.free[iy, ix])
-
-    def line_free(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        n = max(1, int(math.hypot(b[0] - a[0], b[1] - a[1]) / (self.res * 0.5)))
-        dx, dy = (b[0] - a[0]) / n, (b[1] - a[1]) / n
-        return all(self.is_free(a[0] + dx * k, a[1] + dy * k) for k in range(n + 1))
-
-    def nearest_free(self, x: float, y: float, max_m: float = 1.0) -> tuple[float, float] | None:
-        if self.is_free(x, y):
-            return x, y
-        ix, iy = self.cell(x, y)
-        ny, nx = self.free.shape
-        r = int(max_m / self.res)
-        best = None
-        for jy in range(max(0, iy - r), min(ny, iy + r + 1)):
-            for jx in range(max(0, ix - r), min(nx, ix + r + 1)):
-                if self.free[jy, jx]:
-                    d = (jx - ix) ** 2 + (jy - iy) ** 2
-                    if best is None or d < best[0]:
-                        best = (d, jx, jy)
-        return None if best is None else self.centre(best[1], best[2])
+    pose: Callable[[], Pose2D]
+    scan: Callable[[], LaserScanData | None] = lambda: None
+    occupancy: Callable[[], tuple[GridSpec, np.ndarray]] | None = None
+    counts: Callable[[], tuple[GridSpec, np.ndarray]] | None = None
 
 
-def build_plan_grid(world: Any, clearance: float, res: float = PLAN_RES_M) -> PlanGrid:
-    """Free cells of the survey area's bounding box: inside the area, `clearance` from obstacles."""
-    from pipeline.grid import GridSpec
-    from robot.aggregates import polygon_mask
+@dataclass(frozen=True)
+class AutopilotNotice:
+    """Something the operator should read (the session logs it as a teleop event)."""
 
-    poly = np.asarray(world.survey_area, dtype=float)
-    spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=res)
-    xs, ys = spec.centres()
-    gx, gy = np.meshgrid(xs, ys)
-    free = world.free_mask(gx, gy, clearance) & polygon_mask(spec, poly)
-    return PlanGrid(spec.x0, spec.y0, res, free)
+    stamp_ns: int
+    text: str
 
 
-def astar(grid: PlanGrid, a: tuple[float, float], b: tuple[float, float]) -> list[tuple[float, float]] | None:
-    """8-connected A* between two free points; returns world waypoints (a … b) or None."""
-    start, goal = grid.cell(*a), grid.cell(*b)
-    ny, nx = grid.free.shape
-    for c in (start, goal):
-        if not (0 <= c[0] < nx and 0 <= c[1] < ny and grid.free[c[1], c[0]]):
-            return None
-    steps = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
-             (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2))]
+def bounds_polygon(points: Sequence[Sequence[float]] | None) -> tuple[Point, ...] | None:
+    """The operator's bounds as a polygon: two corners → their rectangle, ≥ 3 → that polygon.
 
-    def h(c: tuple[int, int]) -> float:
-        return math.hypot(c[0] - goal[0], c[1] - goal[1])
-
-    came: dict[tuple[int, int], tuple[int, int]] = {}
-    cost = {start: 0.0}
-    heap = [(h(start), 0.0, start)]
-    while heap:
-        _f, g, cur = heapq.heappop(heap)
-        if cur == goal:
-            cells = [cur]
-            while cur in came:
-                cur = came[cur]
-                cells.append(cur)
-            cells.reverse()
-            pts = [grid.centre(*c) for c in cells]
-            pts[0], pts[-1] = a, b
-            return shortcut(grid, pts)
-        if g > cost.get(cur, math.inf):
-            continue
-        for dx, dy, w in steps:
-            nxt = (cur[0] + dx, cur[1] + dy)
-            if not (0 <= nxt[0] < nx and 0 <= nxt[1] < ny) or not grid.free[nxt[1], nxt[0]]:
-                continue
-            if dx and dy and not (grid.free[cur[1], nxt[0]] and grid.free[nxt[1], cur[0]]):
-                continue  # no corner cutting
-            ng = g + w
-            if ng < cost.get(nxt, math.inf):
-                cost[nxt] = ng
-                came[nxt] = cur
-                heapq.heappush(heap, (ng + h(nxt), ng, nxt))
-    return None
+    Raises:
+        ValueError: not [x, y] pairs, a rectangle of no area, or a polygon of fewer than 3 corners.
+    """
+    if points is None:
+        return None
+    pts = [(float(p[0]), float(p[1])) for p in points]
+    if any(len(p) != 2 for p in points) or not all(math.isfinite(v) for p in pts for v in p):
+        raise ValueError("bounds: give [x, y] pairs in metres")
+    if len(pts) == 2:
+        (x0, y0), (x1, y1) = pts
+        if x0 == x1 or y0 == y1:
+            raise ValueError("bounds: the rectangle's two corners must differ in x and in y")
+        xa, xb, ya, yb = min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1)
+        return ((xa, ya), (xb, ya), (xb, yb), (xa, yb))
+    if len(pts) < 3:
+        raise ValueError("bounds: two corners of a rectangle, or at least three of a polygon")
+    return tuple(pts)
 
 
-def shortcut(grid: PlanGrid, pts: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Greedy line-of-sight simplification of a grid path."""
-    if len(pts) <= 2:
-        return pts
-    out = [pts[0]]
-    i = 0
-    while i < len(pts) - 1:
-        j = len(pts) - 1
-        while j > i + 1 and not grid.line_free(pts[i], pts[j]):
-            j -= 1
-        out.append(pts[j])
-        i = j
-    return out
+class LidarMapper:
+    """The autopilot's own occupancy map (odometry-only sessions): scans inserted at the pose."""
+
+    def __init__(self, resolution: float = 0.05) -> None:
+        self.grid = OccupancyGrid(resolution)
+        self._last_ns: int | None = None
+
+    def update(self, scan: LaserScanData | None, pose: Pose2D, period_s: float = OWN_MAP_S) -> None:
+        if scan is None:
+            return
+        if self._last_ns is not None and scan.stamp_ns - self._last_ns < period_s * NS_PER_S:
+            return
+        self._last_ns = scan.stamp_ns
+        sp = scan_points(scan.ranges, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max,
+                         max_range=OWN_MAP_MAX_RANGE_M)
+        if len(sp.points) == 0:
+            return
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        ox, oy = pose.x + c * LASER_X_M, pose.y + s * LASER_X_M
+        pts = sp.points
+        hits = np.stack([ox + c * pts[:, 0] - s * pts[:, 1], oy + s * pts[:, 0] + c * pts[:, 1]], axis=1)
+        self.grid.insert(np.array([ox, oy]), hits, hits[::2])
+
+    def snapshot(self) -> tuple[GridSpec, np.ndarray] | None:
+        return None if self.grid.log.size == 0 else self.grid.snapshot()
 
 
-def cell_targets(grid: PlanGrid, spec: Any) -> dict[tuple[int, int], tuple[float, float]]:
-    """Coverage cell (ix, iy) → a reachable point in it (its centre when free, else the free
-    plan point nearest the centre); cells with no reachable point are left out."""
-    fy, fx = np.nonzero(grid.free)
-    px = grid.x0 + (fx + 0.5) * grid.res
-    py = grid.y0 + (fy + 0.5) * grid.res
-    cx = np.floor((px - spec.x0) / spec.cell).astype(int)
-    cy = np.floor((py - spec.y0) / spec.cell).astype(int)
-    out: dict[tuple[int, int], tuple[float, float]] = {}
-    best: dict[tuple[int, int], float] = {}
-    for x, y, ix, iy in zip(px, py, cx, cy, strict=True):
-        if not (0 <= ix < spec.nx and 0 <= iy < spec.ny):
-            continue
-        mx, my = spec.x0 + (ix + 0.5) * spec.cell, spec.y0 + (iy + 0.5) * spec.cell
-        d = (x - mx) ** 2 + (y - my) ** 2
-        key = (int(ix), int(iy))
-        if d < best.get(key, math.inf):
-            best[key] = d
-            out[key] = (float(x), float(y))
-    return out
-
-
-def _along(cell: tuple[int, int], d: int, along_x: bool) -> tuple[int, int]:
-    return (cell[0] + d, cell[1]) if along_x else (cell[0], cell[1] + d)
-
-
-def sweep_route(grid: PlanGrid, spec: Any, start: tuple[float, float]) -> list[tuple[float, float]]:
-    """A greedy boustrophedon over coverage cells: continue along the row (the long axis) while the
-    next cell is unvisited and directly reachable, else step to the next row and reverse, else go
-    (A*) to the nearest unvisited cell. Every cell the path crosses counts as visited."""
-    targets = cell_targets(grid, spec)
-    if not targets:
-        return [start]
-    along_x = spec.nx >= spec.ny
-    unvisited = set(targets)
-
-    def cell_of(p: tuple[float, float]) -> tuple[int, int]:
-        return math.floor((p[0] - spec.x0) / spec.cell), math.floor((p[1] - spec.y0) / spec.cell)
-
-    def mark(a: tuple[float, float], b: tuple[float, float]) -> None:
-        n = max(1, int(math.dist(a, b) / (spec.cell * 0.25)))
-        for t in np.linspace(0.0, 1.0, n + 1):
-            unvisited.discard(cell_of((a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)))
-
-    route = [start]
-    pos = start
-    mark(pos, pos)
-    direction = 1  # along the row
-    side = 1  # which way the rows advance
-    while unvisited:
-        here = cell_of(pos)
-        nxt = None
-        for cand, new_dir, new_side in ((_along(here, direction, along_x), direction, side),
-                                        (_along(here, side, not along_x), -direction, side),
-                                        (_along(here, -side, not along_x), -direction, -side),
-                                        (_along(here, -direction, along_x), -direction, side)):
-            if cand in unvisited and grid.line_free(pos, targets[cand]):
-                nxt, direction, side = [targets[cand]], new_dir, new_side
-                break
-        if nxt is None:
-            # Jump: the shortest path to one of the nearest unvisited cells (straight when in
-            # line of sight, else A*); stop once no remaining candidate can be nearer.
-            cands = sorted(unvisited, key=lambda c: math.dist(pos, targets[c]))[:6]
-            best_path: tuple[float, list[tuple[float, float]]] | None = None
-            for c in cands:
-                if best_path is not None and math.dist(pos, targets[c]) >= best_path[0]:
-                    break
-                if grid.line_free(pos, targets[c]):
-                    path: list[tuple[float, float]] | None = [pos, targets[c]]
-                else:
-                    path = astar(grid, pos, targets[c])
-                if path is None:
-                    unvisited.discard(c)
-                    continue
-                length = sum(math.dist(a, b) for a, b in itertools.pairwise(path))
-                if best_path is None or length < best_path[0]:
-                    best_path = (length, path)
-            if best_path is None:
-                continue
-            nxt = best_path[1][1:]
-        for p in nxt:
-            mark(pos, p)
-            route.append(p)
-            pos = p
-    return _dedupe(route)
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def _dedupe(pts: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Drop repeated points and merge collinear runs (a lane becomes one segment)."""
-    out: list[tuple[float, float]] = []
-    for p in pts:
-        if out and math.dist(out[-1], p) <= 1e-6:
-            continue
-        if len(out) >= 2:
-            (ax, ay), (bx, by) = out[-2], out[-1]
-            cross = (bx - ax) * (p[1] - by) - (by - ay) * (p[0] - bx)
-            dot = (bx - ax) * (p[0] - bx) + (by - ay) * (p[1] - by)
-            if abs(cross) < 1e-9 and dot > 0:
-                out[-1] = p
-                continue
-        out.append(p)
-    return out
+def crop(spec: GridSpec, prob: np.ndarray,
+         box: tuple[float, float, float, float]) -> tuple[GridSpec, np.ndarray]:
+    """The part of a map inside `box` (xmin, ymin, xmax, ymax), padded with unknown where the map ends."""
+    xmin, ymin, xmax, ymax = box
+    out = GridSpec.from_bounds(spec.x0 + math.floor((xmin - spec.x0) / spec.cell) * spec.cell,
+                               spec.y0 + math.floor((ymin - spec.y0) / spec.cell) * spec.cell,
+                               xmax, ymax, spec.cell)
+    ox = round((out.x0 - spec.x0) / spec.cell)
+    oy = round((out.y0 - spec.y0) / spec.cell)
+    arr = np.full(out.shape, 0.5)
+    sx0, sy0 = max(0, ox), max(0, oy)
+    sx1, sy1 = min(spec.nx, ox + out.nx), min(spec.ny, oy + out.ny)
+    if sx0 < sx1 and sy0 < sy1:
+        arr[sy0 - oy:sy1 - oy, sx0 - ox:sx1 - ox] = prob[sy0:sy1, sx0:sx1]
+    return out, arr
 
 
 class PurePursuit:
     """Follow a polyline with a lookahead point; holonomic velocity toward it, heading along it."""
 
-    def __init__(self, route: list[tuple[float, float]], lookahead: float = LOOKAHEAD_M) -> None:
+    def __init__(self, route: list[Point], lookahead: float = LOOKAHEAD_M) -> None:
         self.route = route
         self.lookahead = lookahead
         self.seg = 0  # index of the segment being followed (route[seg] → route[seg+1])
@@ -280,6 +183,10 @@ class PurePursuit:
     def finished(self) -> bool:
         return len(self.route) < 2 or self.s_done >= self.length - 0.05
 
+    def remaining(self) -> list[Point]:
+        """The route from the current segment on."""
+        return self.route[self.seg:]
+
     def _project(self, x: float, y: float) -> tuple[int, float]:
         best = (math.inf, self.seg, 0.0)
         for i in range(self.seg, min(len(self.route) - 1, self.seg + 6)):
@@ -294,7 +201,7 @@ class PurePursuit:
                 break
         return best[1], best[2]
 
-    def target(self, x: float, y: float) -> tuple[float, float] | None:
+    def target(self, x: float, y: float) -> Point | None:
         """The lookahead point for the robot at (x, y); None when the route is done."""
         if len(self.route) < 2:
             return None
@@ -318,74 +225,260 @@ class PurePursuit:
         u = 0.0 if seg == 0 else (s_target - self._cum[j]) / seg
         return ax + u * (bx - ax), ay + u * (by - ay)
 
+    def skip(self) -> None:
+        """Jump to the next segment (blocked: go around as an operator would)."""
+        self.seg = min(len(self.route) - 2, self.seg + 1)
+        self.s_done = float(self._cum[self.seg])
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@dataclass
+class _Plan:
+    """The route being driven and what it is for."""
+
+    phase: str  # "explore" | "cover"
+    follower: PurePursuit
+    goal: Point | None = None  # explore: the standpoint
+    cells: set[Cell] = field(default_factory=set)  # cover: the coverage cells it visits
+
 
 class Autopilot:
-    """A TeleopSource that drives the coverage route on the estimated pose.
+    """A TeleopSource that explores, then covers, the operator's area (see the module docstring).
 
     Args:
-        world: the simulator world (survey_area, free_mask) — the map an operator would have.
-        config: the whole config (survey speed, cell size, teleop caps).
-        pose_fn: the robot's best estimated pose in `map` (e.g. `session.current_pose`).
-        start_ns: when driving begins (None: at the first poll).
+        sensing: what the robot senses (pose, lidar, map, scan counts) — nothing else.
+        config: the whole config (survey speed, cell size, scans per cell, teleop caps).
+        bounds: the area to survey (polygon in `map`, see `bounds_polygon`); None: everything reachable.
+        site_map: a saved occupancy map (spec, probability) to plan on instead of a live one.
+        margin_m: clearance kept beyond the robot radius when planning.
     """
 
     name = "autopilot"
     full_scale = True  # axes are fractions of the top-gear caps, not of the operator's gear
 
-    def __init__(self, world: Any, config: Config, pose_fn: Callable[[], Pose2D],
-                 margin_m: float = SAFETY_MARGIN_M,
-                 scan_fn: Callable[[], LaserScanData | None] | None = None) -> None:
-        self.world = world
+    def __init__(self, sensing: Sensing, config: Config, bounds: Sequence[Sequence[float]] | None = None,
+                 site_map: tuple[GridSpec, np.ndarray] | None = None,
+                 margin_m: float = SAFETY_MARGIN_M) -> None:
+        self.sensing = sensing
         self.config = config
-        self.pose_fn = pose_fn
-        self.scan_fn = scan_fn
-        self.avoided = 0  # polls in which the lidar guard changed the command
+        self.bounds = bounds_polygon(bounds)
+        self.site_map = site_map
+        self.clearance = ROBOT_RADIUS_M + margin_m
         self.speed = config.survey.survey_speed
-        self.spacing = config.survey.cell_size_m
-        self.grid = build_plan_grid(world, ROBOT_RADIUS_M + margin_m)
-        from pipeline.grid import GridSpec
-
-        poly = np.asarray(world.survey_area, dtype=float)
-        self.cells = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=self.spacing)
-        self.passes = 0
-        self._follower: PurePursuit | None = None
-        self._last_progress: tuple[int, float] | None = None
+        self.target_scans = config.survey.samples_per_cell
+        self.cell_m = config.survey.cell_size_m
+        self.mapper = LidarMapper() if sensing.occupancy is None and site_map is None else None
+        self.view: MapView | None = None
+        self.reach: np.ndarray | None = None
+        self.phase = "starting"
+        self.avoided = 0  # polls in which the lidar guard changed the command
+        self.passes = 0  # coverage routes planned
+        self.dropped_goals: set[Cell] = set()  # plan cells given up as exploration goals
+        self.dropped_cells: set[Cell] = set()  # coverage cells given up (no path, or stuck)
+        self.routes: list[list[Point]] = []
         self.enabled = True
-        self._connected = True
+        self._plan: _Plan | None = None
+        self._notices: list[AutopilotNotice] = []
+        self._next_replan_ns: int | None = None
+        self._last_progress: tuple[int, float] | None = None
         self._reverse = False
         self._last_wz = 0.0
         self._last_poll_ns: int | None = None
-        self.routes: list[list[tuple[float, float]]] = []
+        self._scan_clock: tuple[int, float] | None = None  # (first ns, first total) of the counts
+        self._scan_period_s = config.wifi.period_s if config.wifi.period_s > 0 else 1.0
+        self._counts: tuple[GridSpec, np.ndarray] | None = None
+        self._arrived: tuple[Point, int] | None = None  # explore: (standpoint, when reached)
 
-    def _plan(self) -> None:
-        pose = self.pose_fn()
-        start = self.grid.nearest_free(pose.x, pose.y) or (pose.x, pose.y)
-        route = sweep_route(self.grid, self.cells, start)
-        if (pose.x, pose.y) != start:
-            route.insert(0, (pose.x, pose.y))
-        self.routes.append(route)
-        self._follower = PurePursuit(route)
+    @classmethod
+    def for_session(cls, session: Any, bounds: Sequence[Sequence[float]] | None = None,
+                    explore_all: bool = False, **kwargs: Any) -> Autopilot:
+        """The autopilot of a SurveySession, given only the session's sensing (never the session).
+
+        bounds: the area (default: the session's survey area); `explore_all`: no bounds at all.
+        """
+        area = None if explore_all else (session.survey_area if bounds is None else bounds)
+        return cls(session.sensing(), session.config, area, **kwargs)
+
+    # ------------------------------------------------------------------ notices (TeleopMux-like)
+    def _notice(self, now_ns: int, text: str) -> None:
+        self._notices.append(AutopilotNotice(now_ns, f"autopilot: {text}"))
+
+    def drain_notices(self) -> list[AutopilotNotice]:
+        """Notices since the last call (the session logs them)."""
+        out, self._notices = self._notices, []
+        return out
+
+    # ------------------------------------------------------------------ sensing → plan
+    def _map(self, pose: Pose2D) -> tuple[GridSpec, np.ndarray] | None:
+        if self.site_map is not None:
+            return self.site_map
+        if self.mapper is not None:
+            self.mapper.update(self.sensing.scan(), pose)
+            return self.mapper.snapshot()
+        assert self.sensing.occupancy is not None
+        return self.sensing.occupancy()
+
+    def _refresh(self, pose: Pose2D) -> Point | None:
+        """Re-read the map and the counts; returns the free start point nearest the robot."""
+        got = self._map(pose)
+        if got is None or got[1].size == 0:
+            self.view = None
+            return None
+        spec, prob = got
+        if self.bounds is not None:
+            b = np.asarray(self.bounds)
+            lo, hi = b.min(axis=0) - BOUNDS_MARGIN_M, b.max(axis=0) + BOUNDS_MARGIN_M
+            spec, prob = crop(spec, prob, (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
+        self.view = plan_map(spec, prob, self.clearance, self.bounds, body=ROBOT_RADIUS_M)
+        start = self.view.grid.nearest_free(pose.x, pose.y, max_m=0.5)
+        self.reach = None if start is None else reachable_mask(self.view.grid, start, self.reach)
+        return start
+
+    def _read_counts(self, now_ns: int) -> None:
+        if self.sensing.counts is None:
+            return
+        self._counts = self.sensing.counts()
+        total = float(self._counts[1].sum())
+        if self._scan_clock is None:
+            if total > 0:
+                self._scan_clock = (now_ns, total)
+        elif total >= self._scan_clock[1] + 3:  # the measured scan period, once a few scans came
+            self._scan_period_s = (now_ns - self._scan_clock[0]) / NS_PER_S / (total - self._scan_clock[1])
+
+    def wanted_cells(self) -> np.ndarray | None:
+        """Coverage cells (of the counts' spec) the autopilot can reach that are short of scans."""
+        if self._counts is None or self.view is None or self.reach is None:
+            return None
+        spec, counts = self._counts
+        want = coverage_cells(self.view.grid, spec, self.reach) & (counts < self.target_scans)
+        for ix, iy in self.dropped_cells:
+            want[iy, ix] = False
+        return want
+
+    def _replan(self, now_ns: int, pose: Pose2D) -> None:
+        start = self._refresh(pose)
+        self._read_counts(now_ns)
+        if self.view is None or start is None or self.reach is None:
+            self.phase = "waiting for a map" if self.view is None else "no free space around the robot"
+            self._plan = None
+            return
+        grid = self.view.grid
+        goal = frontier_goal(self.view, start, self.reach, self.dropped_goals, ROBOT_RADIUS_M)
+        if goal is not None:
+            if self._arrived is not None and math.dist(self._arrived[0], goal) < 0.5:
+                if now_ns - self._arrived[1] > ARRIVE_WAIT_S * NS_PER_S:
+                    self._drop_goal(now_ns, goal, "still unexplored from its standpoint")
+                return  # standing at it: wait for the map to fill in
+            self._arrived = None
+            plan = self._plan
+            if plan is not None and plan.phase == "explore" and plan.goal is not None \
+                    and math.dist(plan.goal, goal) < 0.3 and self._route_clear():
+                return  # still heading for the same frontier
+            path = astar(grid, start, goal)
+            if path is None:  # reachable_mask said yes; 8-connectivity corners can still say no
+                self._drop_goal(now_ns, goal, "no path")
+                return
+            if math.dist(path[-1], (pose.x, pose.y)) < 0.1:
+                self._arrived = (goal, now_ns)
+                return
+            self._start_route(now_ns, pose, "explore", path, goal=goal)
+            return
+        if self._plan is not None and self._plan.phase == "explore":
+            self._notice(now_ns, "area explored: covering it")
+        want = self.wanted_cells()
+        if want is None or not want.any():
+            if self.phase != "done":
+                self._notice(now_ns, "coverage complete" if want is not None else "area explored")
+            self.phase = "done"
+            self._plan = None
+            return
+        plan = self._plan
+        if plan is not None and plan.phase == "cover" and not plan.follower.finished and self._route_clear():
+            return  # keep driving the current pass
+        spec = self._counts[0] if self._counts is not None else None
+        assert spec is not None
+        targets = cell_targets(grid, spec, want)
+        route = sweep_route(grid, spec, targets, start)
+        if len(route) < 2:
+            for c in targets:  # nowhere to drive: every wanted cell is where the robot stands
+                self.dropped_cells.add(c)
+            return
         self.passes += 1
-        self._last_progress = None
+        self._start_route(now_ns, pose, "cover", route, cells=set(targets))
 
+    def _route_clear(self) -> bool:
+        """The rest of the current route keeps the robot's body off every obstacle of the new map
+        (the full clearance is the planner's; map noise at a wall must not make it replan)."""
+        plan = self._plan
+        if plan is None or self.view is None:
+            return False
+        body = PlanGrid(self.view.grid.x0, self.view.grid.y0, self.view.grid.res, ~self.view.touching)
+        rest = plan.follower.remaining()
+        return all(body.line_free(a, b) for a, b in itertools.pairwise(rest[1:]))
+
+    def _start_route(self, now_ns: int, pose: Pose2D, phase: str, route: list[Point],
+                     goal: Point | None = None, cells: set[Cell] | None = None) -> None:
+        if math.dist((pose.x, pose.y), route[0]) > 1e-6:
+            route = [(pose.x, pose.y), *route]
+        self.routes.append(route)
+        self._plan = _Plan(phase, PurePursuit(route), goal, cells or set())
+        self.phase = phase
+        self._last_progress = (now_ns, 0.0)
+
+    def _drop_goal(self, now_ns: int, goal: Point, why: str) -> None:
+        assert self.view is not None
+        c = self.view.grid.cell(*goal)
+        r = 6  # the whole neighbourhood (0.3 m): its neighbours would be picked next otherwise
+        self.dropped_goals.update((c[0] + dx, c[1] + dy) for dx in range(-r, r + 1)
+                                  for dy in range(-r, r + 1))
+        self._notice(now_ns, f"frontier at ({goal[0]:.1f}, {goal[1]:.1f}) dropped: {why}")
+        self._plan = None
+
+    # ------------------------------------------------------------------ TeleopSource
     @property
-    def route(self) -> list[tuple[float, float]]:
-        return [] if self._follower is None else self._follower.route
+    def route(self) -> list[Point]:
+        return [] if self._plan is None else self._plan.follower.route
 
     def poll(self, now_ns: int) -> tuple[TeleopState, list[TeleopEvent]]:
         if not self.enabled:
             return TeleopState(last_input_ns=now_ns), []
-        if self._follower is None or self._follower.finished:
-            self._plan()
-        assert self._follower is not None
-        pose = self.pose_fn()
-        target = self._follower.target(pose.x, pose.y)
-        if target is None:
-            self._plan()
-            target = self._follower.target(pose.x, pose.y)
-            if target is None:  # nothing to drive
-                return TeleopState(deadman=True, last_input_ns=now_ns), []
+        pose = self.sensing.pose()
+        if self.mapper is not None:
+            self.mapper.update(self.sensing.scan(), pose)
+        plan = self._plan
+        if plan is not None and plan.phase == "explore" and plan.follower.finished and plan.goal is not None:
+            self._arrived = (plan.goal, now_ns)  # at the standpoint: give the lidar a moment
+            self._plan = plan = None
+        due = self._next_replan_ns is None or now_ns >= self._next_replan_ns
+        if due or (plan is not None and plan.follower.finished):
+            self._next_replan_ns = now_ns + int(REPLAN_S * NS_PER_S)
+            self._replan(now_ns, pose)
+        plan = self._plan
+        target = None if plan is None else plan.follower.target(pose.x, pose.y)
+        if plan is None or target is None:
+            self._last_wz, self._last_poll_ns = 0.0, now_ns
+            return TeleopState(deadman=True, last_input_ns=now_ns), []
         self._check_stuck(now_ns)
+        return self._steer(now_ns, pose, target, self._speed_here(pose)), []
+
+    def _speed_here(self, pose: Pose2D) -> float:
+        """Slow enough that the cell under the robot gets its missing scans as it crosses (while
+        exploring too: time spent there is coverage done)."""
+        if self._plan is None or self._counts is None:
+            return self.speed
+        spec, counts = self._counts
+        ix, iy, inside = spec.index(np.array([pose.x]), np.array([pose.y]))
+        if not inside[0]:
+            return self.speed
+        missing = self.target_scans - int(counts[iy[0], ix[0]])
+        if missing <= 0:
+            return self.speed
+        return max(MIN_SPEED, min(self.speed, spec.cell / (missing * self._scan_period_s)))
+
+    def _steer(self, now_ns: int, pose: Pose2D, target: Point, speed: float) -> TeleopState:
         dx, dy = target[0] - pose.x, target[1] - pose.y
         to_target = _wrap(math.atan2(dy, dx) - pose.yaw)  # direction of travel in the body frame
         # A mecanum base drives as well backwards as forwards: face the travel direction or its
@@ -402,21 +495,17 @@ class Autopilot:
             wz = max(self._last_wz - step, min(self._last_wz + step, wz))
         self._last_wz, self._last_poll_ns = wz, now_ns
         # Slow down while misaligned (strafing slips); always move toward the lookahead point.
-        speed = self.speed * (0.3 + 0.7 * math.cos(err) ** 2)
-        vx, vy = speed * math.cos(to_target), speed * math.sin(to_target)
-        if self.scan_fn is not None:
-            vx, vy = self._guard(vx, vy)
+        speed *= 0.3 + 0.7 * math.cos(err) ** 2
+        vx, vy = self._guard(speed * math.cos(to_target), speed * math.sin(to_target))
         caps = self.config.teleop
-        return TeleopState(
-            x=vx / caps.max_vx, y=vy / caps.max_vy, yaw=wz / caps.max_wz,
-            deadman=True, last_input_ns=now_ns, connected=self._connected,
-        ), []
+        return TeleopState(x=vx / caps.max_vx, y=vy / caps.max_vy, yaw=wz / caps.max_wz,
+                           deadman=True, last_input_ns=now_ns, connected=True)
 
     def _guard(self, vx: float, vy: float) -> tuple[float, float]:
         """Lidar guard, as an operator watching the robot: never drive toward anything the lidar
         sees within the robot's radius + AVOID_M; slide along it instead (odometry drifts, the
         furniture does not)."""
-        scan = self.scan_fn() if self.scan_fn is not None else None
+        scan = self.sensing.scan()
         if scan is None or len(scan.ranges) == 0:
             return vx, vy
         r = np.asarray(scan.ranges, dtype=float)
@@ -441,20 +530,39 @@ class Autopilot:
         return vx, vy
 
     def _check_stuck(self, now_ns: int) -> None:
-        assert self._follower is not None
-        s = self._follower.s_done
+        plan = self._plan
+        assert plan is not None
+        s = plan.follower.s_done
         if self._last_progress is None or s > self._last_progress[1] + 0.05:
             self._last_progress = (now_ns, s)
             return
-        if now_ns - self._last_progress[0] > STUCK_S * NS_PER_S:
-            # Blocked (or lost): skip to the next segment as an operator would go around.
-            f = self._follower
-            f.seg = min(len(f.route) - 2, f.seg + 1)
-            f.s_done = float(f._cum[f.seg])
-            self._last_progress = (now_ns, f.s_done)
+        if now_ns - self._last_progress[0] <= STUCK_S * NS_PER_S:
+            return
+        # Blocked (or lost): give up what the route was for, and say so.
+        if plan.phase == "explore" and plan.goal is not None:
+            self._drop_goal(now_ns, plan.goal, f"no progress for {STUCK_S:g} s")
+        else:
+            f = plan.follower
+            here = f.route[min(len(f.route) - 1, f.seg + 1)]
+            if self._counts is not None:
+                spec = self._counts[0]
+                ix, iy, inside = spec.index(np.array([here[0]]), np.array([here[1]]))
+                if inside[0]:
+                    self.dropped_cells.add((int(ix[0]), int(iy[0])))
+            self._notice(now_ns, f"blocked near ({here[0]:.1f}, {here[1]:.1f}): that cell is dropped")
+            f.skip()
+        self._last_progress = (now_ns, self._plan.follower.s_done if self._plan is not None else 0.0)
+        self._next_replan_ns = now_ns  # replan at the next poll
 
     def link(self) -> LinkStatus:
-        return LinkStatus(LinkState.OK, None, f"coverage pass {self.passes}")
+        want = self.wanted_cells()
+        detail = self.phase
+        if want is not None and self.phase in ("cover", "done"):
+            detail += f": {int(want.sum())} cells short of {self.target_scans} scans"
+        return LinkStatus(LinkState.OK, None, detail)
 
     def close(self) -> None:
         self.enabled = False
+
+
+__all__ = ["Autopilot", "AutopilotNotice", "LidarMapper", "PurePursuit", "Sensing", "bounds_polygon", "crop"]

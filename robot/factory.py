@@ -84,10 +84,22 @@ class SessionParts:
                     close()
 
 
+def reachable_cell_mask(world: Any, spec: Any, radius: float, sub: int = 5) -> np.ndarray:
+    """(ny, nx) cells of `spec` holding at least one point the robot's centre can reach."""
+    from robot.aggregates import polygon_mask
+
+    offs = (np.arange(sub) + 0.5) / sub
+    xs = spec.x0 + (np.arange(spec.nx)[:, None] + offs[None, :]).ravel() * spec.cell
+    ys = spec.y0 + (np.arange(spec.ny)[:, None] + offs[None, :]).ravel() * spec.cell
+    gx, gy = np.meshgrid(xs, ys)
+    free = world.free_mask(gx, gy, radius)
+    free = free.reshape(spec.ny, sub, spec.nx, sub).any(axis=(1, 3))
+    return free & polygon_mask(spec, world.survey_area)
+
+
 def surveyable_cells(world: Any, cell: float) -> Callable[[float, float], bool]:
     """(x, y) → whether that coverage cell holds floor the robot's centre can reach."""
     from pipeline.grid import GridSpec
-    from robot.runner import reachable_cell_mask
     from robot.sim import ROBOT_RADIUS_M
 
     poly = np.asarray(world.survey_area, dtype=float)

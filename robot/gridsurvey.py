@@ -29,10 +29,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robot.autopilot import PurePursuit, astar, build_plan_grid
+import numpy as np
+
+from robot.autopilot import PurePursuit
 from robot.clock import SimClock
 from robot.config import Config, replace_section
 from robot.devices import Twist, WifiScan
+from robot.exploration import PlanGrid, astar
 from robot.gridmode import GridCollector, GridPlan
 from robot.sim.motion import ROBOT_RADIUS_M
 
@@ -44,6 +47,20 @@ CONTROL_DT_S = 0.1  # 10 Hz: the rate the base needs commands at
 STAND_DT_S = 0.25  # standing still: coarser steps (the simulator still fires every scan on time)
 SLOW_RADIUS_M = 0.3
 MAX_DRIVE_S = 120.0  # per point; longer means stuck → skip the point
+
+
+def build_plan_grid(world: Any, clearance: float, res: float = 0.05) -> PlanGrid:
+    """Free cells of the survey area's bounding box on the world's true map: inside the area,
+    `clearance` from walls and furniture (the grid operator knows the room)."""
+    from pipeline.grid import GridSpec
+    from robot.aggregates import polygon_mask
+
+    poly = np.asarray(world.survey_area, dtype=float)
+    spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=res)
+    xs, ys = spec.centres()
+    gx, gy = np.meshgrid(xs, ys)
+    free = world.free_mask(gx, gy, clearance) & polygon_mask(spec, poly)
+    return PlanGrid(spec.x0, spec.y0, res, free)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import gc
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from robot.clock import SIM_EPOCH_NS, SimClock
 from robot.config import Config
+from robot.factory import build_session, load_sim_world, reachable_cell_mask
 from robot.recorder import bag_size
 from robot.safety import install_exit_stops
 from robot.session import SurveySession
@@ -255,19 +256,6 @@ class SurveyResult:
         return d
 
 
-def reachable_cell_mask(world: Any, spec: Any, radius: float, sub: int = 5) -> np.ndarray:
-    """(ny, nx) cells of `spec` holding at least one point the robot's centre can reach."""
-    from robot.aggregates import polygon_mask
-
-    offs = (np.arange(sub) + 0.5) / sub
-    xs = spec.x0 + (np.arange(spec.nx)[:, None] + offs[None, :]).ravel() * spec.cell
-    ys = spec.y0 + (np.arange(spec.ny)[:, None] + offs[None, :]).ravel() * spec.cell
-    gx, gy = np.meshgrid(xs, ys)
-    free = world.free_mask(gx, gy, radius)
-    free = free.reshape(spec.ny, sub, spec.nx, sub).any(axis=(1, 3))
-    return free & polygon_mask(spec, world.survey_area)
-
-
 def headless_survey(
     config: Config,
     duration_s: float,
@@ -275,15 +263,18 @@ def headless_survey(
     world: Any = None,
     on_progress: Callable[[float], None] | None = None,
     start_ns: int = SIM_EPOCH_NS,
+    bounds: Sequence[Sequence[float]] | None = None,
+    explore_all: bool = False,
 ) -> SurveyResult:
     """Drive the simulator's autopilot survey for `duration_s` simulated seconds into bag `out`.
 
     Deterministic for `config.sim.seed` and `start_ns` (the simulated clock's start, ns since the
     Unix epoch): same seed and start, same bag bytes; another start shifts every stamp by as much
-    and changes nothing else.
+    and changes nothing else. The autopilot's area is `bounds` (a polygon or two rectangle corners
+    in metres), else the world's survey area (the room an operator would mark), or everything
+    reachable with `explore_all`.
     """
     from robot.autopilot import ROBOT_RADIUS_M, Autopilot
-    from robot.factory import build_session, load_sim_world
 
     out = Path(out).expanduser()
     if out.exists():
@@ -312,7 +303,7 @@ def headless_survey(
     uninstall = install_exit_stops(session)  # SIGTERM/SIGHUP: the bag is closed, the robot stopped
     try:
         session.start()
-        session.set_teleop(Autopilot(world, config, session.current_pose, scan_fn=session.latest_scan))
+        session.set_teleop(Autopilot.for_session(session, bounds, explore_all=explore_all))
         session.start_recording(out)
         run_fast(sim, session, duration_s, on_step=step)
         stats = session.stats()

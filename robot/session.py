@@ -30,7 +30,7 @@ from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
 from pipeline.grid import GridSpec
 from robot import rosmsg
-from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
+from robot.aggregates import CoverageQuality, FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
 from robot.config import Config
 from robot.devices import (
@@ -115,6 +115,36 @@ class SessionStats:
     building: str | None = None
     floors_surveyed: int = 0  # floors with scans in this recording (or session), the current one included
     scans_all_floors: int = 0
+    coverage: CoverageQuality | None = None  # scans per surveyable cell against [survey] samples_per_cell
+    time_to_target_s: float | None = None  # first sample → 95 % of the cells at the target
+
+
+class SensingFeed:
+    """The live state the session publishes for its survey features (the autopilot's `Sensing`).
+
+    It holds no device and no session, so a feature given it cannot reach the hardware or the
+    simulator behind them: the pose, the newest lidar scan, the estimator (its map) and the
+    current floor's aggregates (scans per cell).
+    """
+
+    def __init__(self, estimator: PoseEstimator, pose: Pose2D) -> None:
+        self.estimator = estimator
+        self.pose = pose
+        self.scan: LaserScanData | None = None
+        self.aggregates: LiveAggregates | None = None
+
+    def counts(self) -> tuple[GridSpec, np.ndarray]:
+        agg = self.aggregates
+        assert agg is not None
+        return agg.spec, agg.coverage().counts
+
+    def sensing(self) -> Any:
+        """A `robot.autopilot.Sensing` over this feed."""
+        from robot.autopilot import Sensing
+
+        occupancy = getattr(self.estimator, "occupancy", None)
+        return Sensing(pose=lambda: self.pose, scan=lambda: self.scan, occupancy=occupancy,
+                       counts=self.counts)
 
 
 class OdometryOnlyEstimator:
@@ -217,9 +247,23 @@ class SurveySession:
         self._floor, self._building = floor_setting(config.survey.floor, config.survey.building,
                                                     floor_name="config [survey] floor",
                                                     building_name="config [survey] building")
+        self.feed = SensingFeed(self.estimator, self.initial_pose)
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
+
+    @property
+    def aggregates(self) -> LiveAggregates:
         """The current floor's live aggregates (robot.aggregates.LiveAggregates)."""
+        return self._aggregates
+
+    @aggregates.setter
+    def aggregates(self, agg: LiveAggregates) -> None:
+        self._aggregates = agg
+        self.feed.aggregates = agg
+
+    def sensing(self) -> Any:
+        """What the autopilot may know (`robot.autopilot.Sensing`): pose, lidar, map, scan counts."""
+        return self.feed.sensing()
 
     # ------------------------------------------------------------ helpers
     def _new_aggregates(self) -> LiveAggregates:
@@ -231,7 +275,7 @@ class SurveySession:
             cx, cy = spec.centres()
             free = np.array([[bool(self.free_floor(float(x), float(y))) for x in cx] for y in cy])
             mask &= free
-        return LiveAggregates(spec, mask)
+        return LiveAggregates(spec, mask, target=self.config.survey.samples_per_cell)
 
     def _emit(self, level: str, kind: str, text: str) -> None:
         event = SessionEvent(self.clock.now_ns(), level, kind, text)
@@ -617,7 +661,7 @@ class SurveySession:
         self._speed = math.hypot(sample.twist.vx, sample.twist.vy)
         self.estimator.update_odom(sample.stamp_ns, sample.pose)
         map_pose = compose(self._map_to_odom, sample.pose)
-        self._map_pose = map_pose
+        self._map_pose = self.feed.pose = map_pose
         self._pose_t.append(sample.stamp_ns)
         self._pose_p.append(map_pose)
         horizon = sample.stamp_ns - int(_POSE_HISTORY_S * NS_PER_S)
@@ -662,7 +706,7 @@ class SurveySession:
         return self._latest_scan
 
     def _on_lidar(self, scan: LaserScanData) -> None:
-        self._latest_scan = scan
+        self._latest_scan = self.feed.scan = scan
         self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
         try:
             correction = self.estimator.update_scan(scan)
@@ -752,6 +796,8 @@ class SurveySession:
             building=self._building,
             floors_surveyed=len(set(by_floor) | {self._floor_key()}),
             scans_all_floors=sum(by_floor.values()),
+            coverage=agg.quality(),
+            time_to_target_s=agg.time_to_target_s(),
         )
 
     # ------------------------------------------------------------ shutdown
@@ -784,4 +830,4 @@ class SurveySession:
         return self._closed
 
 
-__all__ = ["OdometryOnlyEstimator", "SessionEvent", "SessionStats", "SurveySession", "compose"]
+__all__ = ["OdometryOnlyEstimator", "SensingFeed", "SessionEvent", "SessionStats", "SurveySession", "compose"]

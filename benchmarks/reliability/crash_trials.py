@@ -69,7 +69,7 @@ def child(bag: str, storage: str, journal: str, mode: str) -> None:
     parts = build_session(config)
     session = parts.session
     session.start()
-    session.set_teleop(Autopilot(parts.world, config, session.current_pose))
+    session.set_teleop(Autopilot.for_session(session))
     session.start_recording(bag)
     print("recording", flush=True)
     if mode == "realtime":

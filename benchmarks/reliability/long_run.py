@@ -62,7 +62,7 @@ def long_run(duration_s: float, storage: str, seed: int, out: Path, sample_s: fl
     wall0 = time.perf_counter()
     try:
         session.start()
-        session.set_teleop(Autopilot(parts.world, config, session.current_pose))
+        session.set_teleop(Autopilot.for_session(session))
         session.start_recording(out)
         rec = session.recorder
         t = 0.0

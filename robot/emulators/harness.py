@@ -267,7 +267,7 @@ def emulated_survey(
             survey_area=world.survey_area,
         )  # fmt: skip
         session.start()
-        session.set_teleop(Autopilot(world, cfg, session.current_pose))
+        session.set_teleop(Autopilot.for_session(session))
         session.start_recording(out)
         runner = RealtimeRunner(session).start()  # no sim: the harness moves the world
         end = time.monotonic() + duration_s

@@ -44,7 +44,7 @@ def _session(storage: str, events: list):
     parts = build_session(config, on_event=events.append)
     s = parts.session
     s.start()
-    s.set_teleop(Autopilot(parts.world, config, s.current_pose))
+    s.set_teleop(Autopilot.for_session(s))
     return parts, s
 
 

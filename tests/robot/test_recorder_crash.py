@@ -118,7 +118,7 @@ SESSION = textwrap.dedent(
     parts = build_session(config, SimClock())
     s = parts.session
     s.start()
-    s.set_teleop(Autopilot(parts.world, config, s.current_pose, scan_fn=s.latest_scan))
+    s.set_teleop(Autopilot.for_session(s))
     s.start_recording(sys.argv[1])
     runner = RealtimeRunner(s, parts.sim).start()
     time.sleep(0.2)

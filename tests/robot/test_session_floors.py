@@ -47,7 +47,7 @@ def two_floor_survey(tmp_path_factory) -> tuple[Path, list[str]]:
     session, sim = parts.session, parts.sim
     try:
         session.start()
-        session.set_teleop(Autopilot(parts.world, config, session.current_pose, scan_fn=session.latest_scan))
+        session.set_teleop(Autopilot.for_session(session))
         session.start_recording(out)
         run_fast(sim, session, 6.0)
         assert session.stats().floor == 2 and session.stats().scans_total >= 5

@@ -373,7 +373,7 @@ def _sim_session(devices: Any, sim: Any, config: Any) -> Any:
     session = SurveySession(devices, sim.clock, config, initial_pose=sim.true_pose(),
                             survey_area=sim.world.survey_area)
     session.start()
-    session.set_teleop(Autopilot(sim.world, config, lambda: session.stats().pose))
+    session.set_teleop(Autopilot.for_session(session))
     return session
 
 

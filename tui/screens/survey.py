@@ -300,7 +300,7 @@ class SurveyScreen(Screen[None]):
             return
         from robot.autopilot import Autopilot
 
-        self.session.set_teleop(Autopilot(self.backend.world, self.backend.config, self.session.current_pose))
+        self.session.set_teleop(Autopilot.for_session(self.session))
         self.autopilot = True
         self.note("autopilot on: covering the survey area (any drive key or a takes over, space stops)")
 

@@ -66,6 +66,15 @@ def format_floor(stats: Any) -> Text:
     return out
 
 
+def format_coverage(q: Any, time_to_target_s: float | None) -> str:
+    """`62% ≥3 · 1/3/0.41 · 95% 00:12:03`: cells at the target, scans per cell min/median/CV, and
+    when 95 % of the cells had their scans (pure; `q` is a robot.aggregates.CoverageQuality)."""
+    out = f"{100 * q.fraction:.0f}% ≥{q.target} · {q.min_scans}/{q.median_scans:g}/{q.cv:.2f}"
+    if time_to_target_s is not None:
+        out += f" · 95% {hms(time_to_target_s)}"
+    return out
+
+
 def format_status(stats: Any, now_ns: int, *, gears: int = 3, task: str = "", grid: str = "",
                   last_bag: Path | None = None) -> Table:
     """The status panel for a `SessionStats` snapshot: labels and values in 32 columns (pure)."""
@@ -83,6 +92,9 @@ def format_status(stats: Any, now_ns: int, *, gears: int = 3, task: str = "", gr
     t.add_row("scans", f"{stats.scans_total} · {stats.scan_rate_hz:.2f}/s · {stats.aps_seen} APs")
     t.add_row("RP", f"{stats.rp_per_s:.2f}/s · {stats.rp_per_m2:.1f}/m²")
     t.add_row("area", f"{stats.area_covered_m2:.1f} m² · {stats.distance_m:.1f} m")
+    quality = getattr(stats, "coverage", None)
+    if quality is not None and quality.cells and stats.teleop_source == "autopilot":
+        t.add_row("cover", format_coverage(quality, getattr(stats, "time_to_target_s", None)))
     p = stats.pose
     pose = f"{p.x:+.2f} {p.y:+.2f} {math.degrees(p.yaw):+.0f}°" if p is not None else "–"
     t.add_row("pose", f"{pose} {stats.pose_source}")

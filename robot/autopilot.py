@@ -55,7 +55,7 @@ from robot.exploration import (
 
 NS_PER_S = 1_000_000_000
 ROBOT_RADIUS_M = 0.17  # X3 chassis half-diagonal (≈ 0.30 × 0.23 m body), for inflation
-SAFETY_MARGIN_M = 0.03  # extra clearance on the 5 cm map (a wall's cells need the robot within 0.33 m)
+SAFETY_MARGIN_M = 0.0  # plan_map's half cell is the margin: a wall's cells need the robot within 0.33 m
 LOOKAHEAD_M = 0.30
 MAX_TURN_RATE = 1.5  # rad/s while following (the teleop cap)
 MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration accurate)

@@ -31,7 +31,7 @@ Point = tuple[float, float]
 Cell = tuple[int, int]  # (ix, iy)
 UNKNOWN_BAND = 0.01  # |p − 0.5| below this: never observed (or exactly as often free as hit)
 OCCUPIED_P = 0.8  # ≈ two hits net (log-odds 0.9 each)
-FRONTIER_MIN_CELLS = 6  # a frontier narrower than this (0.3 m on the 5 cm map) is sensor speckle
+FRONTIER_MIN_CELLS = 7  # a frontier narrower than the robot (0.35 m on the 5 cm map) leads nowhere
 _SQRT2 = math.sqrt(2.0)
 _STEPS = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
           (1, 1, _SQRT2), (1, -1, _SQRT2), (-1, 1, _SQRT2), (-1, -1, _SQRT2))

@@ -248,6 +248,8 @@ class SurveyResult:
     floor: int | None = None  # the floor label the survey recorded ([survey] floor), None = not set
     building: str | None = None
     start_ns: int = SIM_EPOCH_NS  # the simulated clock's start (the bag's first stamps)
+    quality: dict[str, Any] = field(default_factory=dict)  # robot.aggregates.CoverageQuality.as_dict()
+    time_to_target_s: float | None = None  # first sample → 95 % of the reachable cells at the target
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -343,4 +345,6 @@ def headless_survey(
         floor=stats.floor,
         building=stats.building,
         start_ns=start_ns,
+        quality=session.aggregates.quality().as_dict(),
+        time_to_target_s=session.aggregates.time_to_target_s(),
     )

@@ -60,3 +60,25 @@ def seed(text: str) -> int:
     if not 0 <= value <= SEED_MAX:
         raise argparse.ArgumentTypeError(f"must be in [0, {SEED_MAX}], got {text!r}")
     return value
+
+
+def autopilot_bounds(text: str) -> tuple[tuple[float, float], ...] | str:
+    """`--bounds`: "X0,Y0,X1,Y1" (a rectangle), "x,y;x,y;x,y…" (a polygon) in metres, or "all"
+    (explore everything reachable)."""
+    from robot.autopilot import bounds_polygon
+
+    if text.strip().lower() == "all":
+        return "all"
+    try:
+        if ";" in text:
+            points = [[_number(v) for v in pair.split(",")] for pair in text.split(";") if pair.strip()]
+        else:
+            values = [_number(v) for v in text.split(",")]
+            if len(values) != 4:
+                raise argparse.ArgumentTypeError(f"a rectangle is X0,Y0,X1,Y1, got {text!r}")
+            points = [values[:2], values[2:]]
+        polygon = bounds_polygon(points)
+    except (ValueError, IndexError) as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (got {text!r})") from None
+    assert polygon is not None
+    return polygon

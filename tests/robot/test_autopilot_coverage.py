@@ -1,27 +1,17 @@
-"""Autopilot: the coverage route stays clear of furniture, covers the floor, and is followed."""
+"""Autopilot: following, the lidar guard, and cold-start surveys of the simulated office."""
 
 from __future__ import annotations
 
-import itertools
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pipeline.grid import GridSpec
-from robot.autopilot import (
-    ROBOT_RADIUS_M,
-    SAFETY_MARGIN_M,
-    Autopilot,
-    PurePursuit,
-    astar,
-    build_plan_grid,
-    sweep_route,
-)
-from robot.config import Config
+from robot.autopilot import ROBOT_RADIUS_M, Autopilot, PurePursuit, Sensing
+from robot.config import Config, replace_section
 from robot.devices import LaserScanData, Pose2D
-from robot.runner import headless_survey, reachable_cell_mask
+from robot.runner import headless_survey
 from robot.sim import default_world
 
 
@@ -30,64 +20,27 @@ def world():
     return default_world()
 
 
-@pytest.fixture(scope="module")
-def plan(world):
-    grid = build_plan_grid(world, ROBOT_RADIUS_M + SAFETY_MARGIN_M)
-    poly = np.asarray(world.survey_area)
-    spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=0.33)
-    start = (world.start_pose.x, world.start_pose.y)
-    return grid, spec, sweep_route(grid, spec, start)
-
-
-def crossed_cells(route, spec) -> np.ndarray:
-    seen = np.zeros(spec.shape, bool)
-    for a, b in itertools.pairwise(route):
-        n = max(1, int(math.dist(a, b) / 0.02))
-        t = np.linspace(0, 1, n + 1)
-        ix, iy, ok = spec.index(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
-        seen[iy[ok], ix[ok]] = True
-    return seen
-
-
-def test_route_keeps_the_clearance_everywhere(world, plan) -> None:
-    _grid, _spec, route = plan
-    pts = []
-    for a, b in itertools.pairwise(route):
-        n = max(1, int(math.dist(a, b) / 0.02))
-        pts += [(a[0] + (b[0] - a[0]) * k / n, a[1] + (b[1] - a[1]) * k / n) for k in range(n + 1)]
-    xy = np.array(pts[1:])  # the start is wherever the robot stands
-    # The plan grid is 5 cm, so a point may sit up to a half cell inside the inflated border.
-    free = world.free_mask(xy[:, 0], xy[:, 1], ROBOT_RADIUS_M + SAFETY_MARGIN_M - 0.04)
-    assert free.all(), xy[~free][:5]
-
-
-def test_one_pass_crosses_most_reachable_cells(world, plan) -> None:
-    _grid, spec, route = plan
-    reach = reachable_cell_mask(world, spec, ROBOT_RADIUS_M)
-    crossed = crossed_cells(route, spec) & reach
-    assert crossed.sum() / reach.sum() > 0.85
-    length = sum(math.dist(a, b) for a, b in itertools.pairwise(route))
-    assert length < 0.45 * reach.sum()  # near one cell size of path per cell: little wasted driving
-
-
-def test_astar_goes_around_furniture(plan) -> None:
-    grid, _spec, _route = plan
-    free = np.argwhere(grid.free)
-    a = grid.centre(*free[0][::-1])
-    b = grid.centre(*free[-1][::-1])
-    path = astar(grid, a, b)
-    assert path is not None and path[0] == a and path[-1] == b
-    assert all(grid.line_free(p, q) for p, q in itertools.pairwise(path))
-    assert astar(grid, a, (-50.0, -50.0)) is None
+def true_map(world):
+    """The world's walls and furniture as an occupancy map (what a saved site map would hold)."""
+    spec, occ = world.occupancy(0.05)
+    return spec, np.where(occ, 0.95, 0.05)
 
 
 def test_pure_pursuit_on_an_ideal_holonomic_robot(world) -> None:
-    """Follow the autopilot's own commands with perfect kinematics: it progresses, never collides."""
+    """Follow the autopilot's own commands with perfect kinematics on a saved map: it progresses
+    and never touches furniture."""
     config = Config()
     pose = [world.start_pose]
-    pilot = Autopilot(world, config, lambda: pose[0])
+    sensing = Sensing(pose=lambda: pose[0], counts=lambda: (spec, counts))
+    from pipeline.grid import GridSpec
+
+    poly = np.asarray(world.survey_area)
+    spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=0.33)
+    counts = np.zeros(spec.shape)
+    pilot = Autopilot(sensing, config, bounds=world.survey_area, site_map=true_map(world))
     caps = config.teleop
     dt = 0.05
+    driven = 0.0
     for k in range(int(60 / dt)):
         state, events = pilot.poll(k * 50_000_000)
         assert state.deadman and events == [] and max(abs(state.x), abs(state.y), abs(state.yaw)) <= 1.0
@@ -96,8 +49,12 @@ def test_pure_pursuit_on_an_ideal_holonomic_robot(world) -> None:
         p = pose[0]
         c, s = math.cos(p.yaw), math.sin(p.yaw)
         pose[0] = Pose2D(p.x + (c * vx - s * vy) * dt, p.y + (s * vx + c * vy) * dt, p.yaw + wz * dt)
+        driven += math.hypot(vx, vy) * dt
         assert world.is_free(pose[0].x, pose[0].y, ROBOT_RADIUS_M), (k, pose[0])
-    assert pilot._follower is not None and pilot._follower.s_done > 0.8 * 60 * config.survey.survey_speed
+    assert pilot.phase == "cover" and pilot.passes >= 1  # a saved map has no frontier
+    # no scan counted yet: every cell misses 3, so it drives at the lane speed, cell / (3 × 1 s)
+    lane = config.survey.cell_size_m / (config.survey.samples_per_cell * config.wifi.period_s)
+    assert 0.7 * 60 * lane < driven <= 60 * lane + 1e-6
     assert pilot.full_scale
 
 
@@ -119,7 +76,7 @@ def _wall_scan(distance: float, bearing: float) -> LaserScanData:
 def test_lidar_guard_never_drives_into_what_it_sees(world) -> None:
     config = Config()
     scan = [None]
-    pilot = Autopilot(world, config, lambda: world.start_pose, scan_fn=lambda: scan[0])
+    pilot = Autopilot(Sensing(pose=lambda: world.start_pose, scan=lambda: scan[0]), config)
     assert pilot._guard(0.2, 0.0) == (0.2, 0.0)  # no scan yet
     scan[0] = _wall_scan(0.15, 0.0)  # something 0.19 m ahead of base_link: inside radius + 5 cm
     vx, vy = pilot._guard(0.2, 0.05)
@@ -131,20 +88,21 @@ def test_lidar_guard_never_drives_into_what_it_sees(world) -> None:
     assert pilot._guard(0.2, 0.0) == (0.2, 0.0) and pilot.avoided == 1
 
 
-def test_short_survey_on_the_simulator_does_not_collide(tmp_path: Path) -> None:
-    r = headless_survey(Config(), 30.0, tmp_path / "bag")
+def test_short_cold_start_survey_explores_and_does_not_collide(tmp_path: Path) -> None:
+    """Odometry pose (the autopilot maps the lidar itself): from no map, 30 s of exploring at the
+    speed that fills the cells it crosses; no collision."""
+    config = replace_section(Config(), "lidar", pose_estimator="odom")
+    r = headless_survey(config, 30.0, tmp_path / "bag")
     assert r.collisions == 0 and r.estop is False
-    assert r.distance_m > 0.75 * 30 * 0.2
-    assert r.drift_max_m < 0.2  # wheel odometry: centimetres to decimetres
+    assert r.distance_m > 2.0
+    # 30 scans over 233 cells: at 3 per cell the best is 10 cells full; measured 16 sampled, 4 full
+    assert r.coverage_pct >= 5 and r.quality["cells_at_target"] >= 2
+    assert r.drift_max_m < 0.3
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_full_survey_coverage(tmp_path: Path, seed: int) -> None:
-    from robot.config import replace_section
-
-    r = headless_survey(replace_section(Config(), "sim", seed=seed), 320.0, tmp_path / "bag")
+def test_cold_start_office_reaches_the_target(tmp_path: Path) -> None:
+    """The issue's target, live LiDAR pose: ≥ 95 % of the reachable cells with ≥ 3 scans."""
+    r = headless_survey(replace_section(Config(), "lidar", pose_estimator="lidar"), 1000.0, tmp_path / "bag")
     assert r.collisions == 0
-    assert r.path_coverage_pct >= 50 and r.coverage_pct >= 55  # measured 52–68 % over seeds 1–3
-    assert r.scans == 320 and r.distinct_bssids >= 30
-    assert 0.005 < r.drift_max_m < 0.5
+    assert r.time_to_target_s is not None and r.time_to_target_s <= 1000

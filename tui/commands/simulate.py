@@ -18,7 +18,7 @@ from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section, rules
 from tui.commands.drive import add_floor_options, apply_floor_options
 from tui.jsonout import print_json
-from tui.options import non_negative_float, positive_float, seed, survey_duration
+from tui.options import autopilot_bounds, non_negative_float, positive_float, seed, survey_duration
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -36,6 +36,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="seconds between WiFi scan starts (default: [wifi] period_s; 0 = back to back)")
     p.add_argument("--speed", type=positive_float, default=None,
                    help="autopilot speed m/s (default: [survey])")
+    p.add_argument("--bounds", type=autopilot_bounds, default=None,
+                   help='the autopilot\'s area in metres: "X0,Y0,X1,Y1" or "x,y;x,y;x,y..." '
+                        '(default: the world\'s survey area); "all": explore everything reachable')
     p.add_argument("--start-time", help=START_TIME_HELP)
     p.add_argument("--robot-emulated", action="store_true",
                    help="drive through the REAL drivers on emulated hardware (X3 board and S2 on ptys, "
@@ -84,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
         return _emulated(args, config, out, progress)
     from robot.runner import headless_survey
 
-    result = headless_survey(config, args.duration, out, on_progress=progress, start_ns=start_ns)
+    bounds = None if args.bounds in (None, "all") else args.bounds
+    result = headless_survey(config, args.duration, out, on_progress=progress, start_ns=start_ns,
+                             bounds=bounds, explore_all=args.bounds == "all")
     if progress is not None:
         print(file=sys.stderr)
     if args.json:
@@ -104,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         ("distance driven", f"{result.distance_m:.1f} m"),
         ("coverage", f"{result.coverage_pct:.0f} % of {result.reachable_cells} reachable cells sampled "
                      f"({result.area_covered_m2:.1f} m²), path crossed {result.path_coverage_pct:.0f} %"),
+        ("cells at target", _quality_text(result.quality, result.time_to_target_s)),
         ("pose vs truth", drift),  # the live best pose (lidar or odometry) against ground truth
         ("collisions", f"{result.collisions}"),
         ("floor", "not set" if result.floor is None
@@ -117,6 +123,16 @@ def run(args: argparse.Namespace) -> int:
     if result.estop:
         print("warning: the survey ended with the e-stop latched", file=sys.stderr)
     return 0
+
+
+def _quality_text(q: dict, time_to_target_s: float | None) -> str:
+    """`41 % of 233 at ≥ 3 scans; per cell min 0, median 2, CV 0.61; 95 % after 812 s`."""
+    if not q:
+        return "n/a"
+    text = (f"{100 * q['coverage_at_target']:.0f} % of {q['reachable_cells']} at "
+            f"≥ {q['target_scans_per_cell']} scans; per cell min {q['scans_per_cell_min']}, "
+            f"median {q['scans_per_cell_median']:g}, CV {q['scans_per_cell_cv']:.2f}")
+    return text + (f"; 95 % after {time_to_target_s:.0f} s" if time_to_target_s is not None else "")
 
 
 def utc_text(t_ns: int) -> str:

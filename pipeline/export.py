@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -67,7 +68,7 @@ from pipeline.dataset import merge_datasets, session_names
 from pipeline.errors import InputError
 from pipeline.fingerprints import FingerprintTable, sidecar_path, write_csv
 from pipeline.floors import FLOOR_KIND, FloorEvent, RowFloors, assign_floors, decode_floor_event
-from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean
+from pipeline.grid import DEFAULT_CELL_M, GridSpec, cell_mean, coverage_quality
 from pipeline.outputs import guard_outputs, output_path, writing
 from pipeline.text import escape_ssid, sanitize_for_terminal
 from pipeline.trajectory import NS_PER_S
@@ -160,6 +161,39 @@ def covered_area_m2(xy: np.ndarray, cell: float = DEFAULT_CELL_M) -> float:
     spec = GridSpec.covering(xy, cell)
     _, count = cell_mean(spec, xy[:, 0], xy[:, 1], np.ones(len(xy)))
     return float((count > 0).sum() * spec.area_per_cell)
+
+
+TARGET_SCANS_PER_CELL = 3  # the paper's three scans per tile ([survey] samples_per_cell's default)
+TARGET_SHARE = 0.95
+
+
+def scans_per_cell(xy: np.ndarray, t_s: np.ndarray, cell: float = DEFAULT_CELL_M,
+                   target: int = TARGET_SCANS_PER_CELL) -> dict[str, Any]:
+    """survey.json's "scans_per_cell": the coverage quality over the cells holding a sample
+    (the export knows no map, so those are its cells): how many reached `target` scans, scans per
+    cell min / median / coefficient of variation, and `time_to_target_s` — from the first scan
+    until 95 % of those cells had `target` scans (None if they never did)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) == 0:
+        return {**coverage_quality(np.zeros((1, 1)), np.zeros((1, 1), bool), target).as_dict(),
+                "time_to_target_s": None}
+    spec = GridSpec.covering(xy, cell)
+    ix, iy, _ = spec.index(xy[:, 0], xy[:, 1])
+    flat = iy * spec.nx + ix
+    counts = np.bincount(flat, minlength=spec.nx * spec.ny).reshape(spec.shape)
+    report = coverage_quality(counts, counts > 0, target).as_dict()
+    t_s = np.asarray(t_s, dtype=float)
+    order = np.argsort(t_s, kind="stable")
+    running = np.zeros(spec.nx * spec.ny, dtype=np.int64)
+    need = math.ceil(TARGET_SHARE * int((counts > 0).sum()))
+    done, when = 0, None
+    for k in order:
+        running[flat[k]] += 1
+        done += running[flat[k]] == target
+        if done >= need:
+            when = float(t_s[k] - t_s.min())
+            break
+    return {**report, "time_to_target_s": when}
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -256,6 +290,7 @@ def session_part(
         "scans_dropped": dict(aligned.dropped),
         "aps": len(table.bssids),
         "path_length_m": aligned.trajectory.path_length_m(),
+        "scans_per_cell": scans_per_cell(table.xy, table.timestamp, cell),
         "residual_dt_s": _stats(aligned.dt_s),
         "residual_gap_s": _stats(aligned.gap_s),
         "ground_truth": (err.summary() or None) if err is not None else None,
@@ -315,6 +350,7 @@ def merged_survey(parts: Sequence[SessionPart], names: Sequence[str], table: Fin
         "scans_dropped": _summed([s["scans_dropped"] for s in surveys]),
         "aps": len(table.bssids),
         "path_length_m": sum(s["path_length_m"] for s in surveys),
+        "scans_per_cell": scans_per_cell(table.xy, table.timestamp, cell),
         "residual_dt_s": _stats(np.concatenate([p.aligned.dt_s for p in parts])),
         "residual_gap_s": _stats(np.concatenate([p.aligned.gap_s for p in parts])),
         "ground_truth": ground_truth,

@@ -86,6 +86,38 @@ class GridSpec:
         return xs, ys
 
 
+@dataclass(frozen=True)
+class CoverageQuality:
+    """How well the reachable cells are sampled (the coverage report)."""
+
+    target: int  # scans per cell wanted
+    cells: int  # the cells it is over (reachable ones, or those with a sample)
+    at_target: int  # of them, cells with ≥ target scans
+    min_scans: int
+    median_scans: float
+    cv: float  # coefficient of variation of the scans per cell (std / mean; 0 when none)
+
+    @property
+    def fraction(self) -> float:
+        return self.at_target / self.cells if self.cells else 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"target_scans_per_cell": self.target, "cells": self.cells,
+                "cells_at_target": self.at_target, "coverage_at_target": round(self.fraction, 4),
+                "scans_per_cell_min": self.min_scans, "scans_per_cell_median": self.median_scans,
+                "scans_per_cell_cv": round(self.cv, 4)}
+
+
+def coverage_quality(counts: np.ndarray, reachable: np.ndarray, target: int) -> CoverageQuality:
+    """The report over the `reachable` cells (bool mask) of `counts` (scans per cell)."""
+    c = np.asarray(counts, dtype=float)[np.asarray(reachable, dtype=bool)]
+    if c.size == 0:
+        return CoverageQuality(target, 0, 0, 0, 0.0, 0.0)
+    mean = float(c.mean())
+    return CoverageQuality(target, int(c.size), int((c >= target).sum()), int(c.min()), float(np.median(c)),
+                           float(c.std() / mean) if mean > 0 else 0.0)
+
+
 class CellAccumulator:
     """Running per-cell sum and count of one quantity (an AP's RSSI, or sample counts).
 

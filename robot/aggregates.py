@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.channels import channel_of
-from pipeline.grid import CellAccumulator, GridSpec
+from pipeline.grid import CellAccumulator, CoverageQuality, GridSpec, coverage_quality
 from robot.devices import Pose2D, WifiScan
 
 NS_PER_S = 1_000_000_000
@@ -61,38 +61,6 @@ class Coverage:
         """Covered share of the surveyable cells (0..1)."""
         n = int(self.inside.sum())
         return self.covered_cells / n if n else 0.0
-
-
-@dataclass(frozen=True)
-class CoverageQuality:
-    """How well the reachable cells are sampled (the coverage report)."""
-
-    target: int  # scans per cell wanted
-    cells: int  # reachable cells
-    at_target: int  # of them, cells with ≥ target scans
-    min_scans: int
-    median_scans: float
-    cv: float  # coefficient of variation of the scans per reachable cell (std / mean; 0 when none)
-
-    @property
-    def fraction(self) -> float:
-        return self.at_target / self.cells if self.cells else 0.0
-
-    def as_dict(self) -> dict[str, float | int]:
-        return {"target_scans_per_cell": self.target, "reachable_cells": self.cells,
-                "cells_at_target": self.at_target, "coverage_at_target": round(self.fraction, 4),
-                "scans_per_cell_min": self.min_scans, "scans_per_cell_median": self.median_scans,
-                "scans_per_cell_cv": round(self.cv, 4)}
-
-
-def coverage_quality(counts: np.ndarray, reachable: np.ndarray, target: int) -> CoverageQuality:
-    """The report over the `reachable` cells of `counts` (scans per cell)."""
-    c = np.asarray(counts, dtype=float)[np.asarray(reachable, dtype=bool)]
-    if c.size == 0:
-        return CoverageQuality(target, 0, 0, 0, 0.0, 0.0)
-    mean = float(c.mean())
-    return CoverageQuality(target, int(c.size), int((c >= target).sum()), int(c.min()), float(np.median(c)),
-                           float(c.std() / mean) if mean > 0 else 0.0)
 
 
 def polygon_mask(spec: GridSpec, polygon: list[tuple[float, float]] | np.ndarray | None) -> np.ndarray:

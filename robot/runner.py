@@ -248,7 +248,7 @@ class SurveyResult:
     floor: int | None = None  # the floor label the survey recorded ([survey] floor), None = not set
     building: str | None = None
     start_ns: int = SIM_EPOCH_NS  # the simulated clock's start (the bag's first stamps)
-    quality: dict[str, Any] = field(default_factory=dict)  # robot.aggregates.CoverageQuality.as_dict()
+    quality: dict[str, Any] = field(default_factory=dict)  # pipeline.grid.CoverageQuality.as_dict()
     time_to_target_s: float | None = None  # first sample → 95 % of the reachable cells at the target
 
     def as_dict(self) -> dict[str, Any]:

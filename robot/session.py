@@ -28,9 +28,9 @@ import numpy as np
 from pipeline import schema
 from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
-from pipeline.grid import GridSpec
+from pipeline.grid import CoverageQuality, GridSpec
 from robot import rosmsg
-from robot.aggregates import CoverageQuality, FloorAggregates, FloorKey, LiveAggregates, polygon_mask
+from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
 from robot.config import Config
 from robot.devices import (

@@ -80,6 +80,9 @@ def test_survey_json_and_rows_sidecar(tmp_path: Path) -> None:
     assert (s["alignment_method"], s["pose_source"], s["pose_frame"]) == ("interp", "tf", "map")
     assert s["scan_time"] == "median_seen"
     assert s["ground_truth"]["err_mean_m"] == pytest.approx(0.1)
+    spc = s["scans_per_cell"]  # one scan in each of two cells: none at 3, so no time to target
+    assert (spc["cells"], spc["cells_at_target"], spc["scans_per_cell_min"], spc["scans_per_cell_median"],
+            spc["scans_per_cell_cv"], spc["time_to_target_s"]) == (2, 0, 1, 1.0, 0.0, None)
     rows = pd.read_csv(tmp_path / "fp.rows.csv")
     assert len(rows) == 2
     assert rows["true_y"].tolist() == pytest.approx([0.6, 0.6])
@@ -130,3 +133,18 @@ def test_channel_and_area_helpers() -> None:
     assert [channel_of(f) for f in (2412, 2437, 2462, 2484, 5180, 5955, 900)] == [1, 6, 11, 14, 36, 1, 0]
     assert covered_area_m2(np.zeros((0, 2))) == 0.0
     assert covered_area_m2(np.array([[0.1, 0.1], [0.2, 0.2], [1.0, 0.1]]), cell=0.5) == pytest.approx(0.5)
+
+
+def test_scans_per_cell_and_time_to_target() -> None:
+    from pipeline.export import scans_per_cell
+
+    # cell A (0.1, 0.1) gets scans at t = 0, 1, 2; cell B (0.5, 0.1) at 3, 4, 7; cell C one at 5
+    xy = np.array([[0.1, 0.1]] * 3 + [[0.5, 0.1]] * 2 + [[1.0, 0.1], [0.5, 0.1]])
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 7.0])
+    r = scans_per_cell(xy, t, cell=0.33, target=3)
+    summary = (r["cells"], r["cells_at_target"], r["scans_per_cell_min"], r["scans_per_cell_median"])
+    assert summary == (3, 2, 1, 3.0)
+    assert r["scans_per_cell_cv"] == pytest.approx(np.std([3, 3, 1]) / np.mean([3, 3, 1]), abs=1e-4)
+    assert r["time_to_target_s"] is None  # 95 % of 3 cells is all 3: C never gets there
+    full = scans_per_cell(np.array([*xy[:5].tolist(), [0.5, 0.1]]), np.array([0.0, 1, 2, 3, 4, 9]), cell=0.33)
+    assert full["time_to_target_s"] == 9.0 and full["coverage_at_target"] == 1.0

@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.grid import GridSpec
-from robot.aggregates import coverage_quality
+from pipeline.grid import GridSpec, coverage_quality
 from robot.autopilot import bounds_polygon
 from robot.exploration import (
     PlanGrid,

@@ -129,7 +129,7 @@ def _quality_text(q: dict, time_to_target_s: float | None) -> str:
     """`41 % of 233 at ≥ 3 scans; per cell min 0, median 2, CV 0.61; 95 % after 812 s`."""
     if not q:
         return "n/a"
-    text = (f"{100 * q['coverage_at_target']:.0f} % of {q['reachable_cells']} at "
+    text = (f"{100 * q['coverage_at_target']:.0f} % of {q['cells']} at "
             f"≥ {q['target_scans_per_cell']} scans; per cell min {q['scans_per_cell_min']}, "
             f"median {q['scans_per_cell_median']:g}, CV {q['scans_per_cell_cv']:.2f}")
     return text + (f"; 95 % after {time_to_target_s:.0f} s" if time_to_target_s is not None else "")

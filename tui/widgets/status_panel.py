@@ -68,7 +68,7 @@ def format_floor(stats: Any) -> Text:
 
 def format_coverage(q: Any, time_to_target_s: float | None) -> str:
     """`62% ≥3 · 1/3/0.41 · 95% 00:12:03`: cells at the target, scans per cell min/median/CV, and
-    when 95 % of the cells had their scans (pure; `q` is a robot.aggregates.CoverageQuality)."""
+    when 95 % of the cells had their scans (pure; `q` is a pipeline.grid.CoverageQuality)."""
     out = f"{100 * q.fraction:.0f}% ≥{q.target} · {q.min_scans}/{q.median_scans:g}/{q.cv:.2f}"
     if time_to_target_s is not None:
         out += f" · 95% {hms(time_to_target_s)}"

@@ -297,9 +297,11 @@ class Autopilot:
                     explore_all: bool = False, **kwargs: Any) -> Autopilot:
         """The autopilot of a SurveySession, given only the session's sensing (never the session).
 
-        bounds: the area (default: the session's survey area); `explore_all`: no bounds at all.
+        bounds: the area (default: [survey] autopilot_bounds, else the session's survey area);
+        `explore_all`: no bounds at all.
         """
-        area = None if explore_all else (session.survey_area if bounds is None else bounds)
+        configured = session.config.survey.autopilot_bounds or None
+        area = None if explore_all else (bounds or configured or session.survey_area)
         return cls(session.sensing(), session.config, area, **kwargs)
 
     # ------------------------------------------------------------------ notices (TeleopMux-like)

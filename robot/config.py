@@ -29,6 +29,7 @@ from robot.config_rules import (
     ListOf,
     Number,
     Permutation,
+    Points,
     Rule,
     Text,
 )
@@ -128,6 +129,8 @@ class SurveyConfig:
     # a building label ("" = not set); needs a floor
     building: str = setting("", Text(empty_ok=True, pattern=r"[^\x00-\x1f]{0,32}",
                                      what="a building label of up to 32 printable characters"))
+    # the autopilot's area: [[x, y], ...] (2 corners or a polygon); [] = the survey area
+    autopilot_bounds: tuple[tuple[float, float], ...] = setting((), Points())
 
 
 @dataclass(frozen=True)

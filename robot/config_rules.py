@@ -160,6 +160,31 @@ class ListOf:
 
 
 @dataclass(frozen=True)
+class Points:
+    """An area in metres: [] (none), two [x, y] corners of a rectangle, or ≥ 3 of a polygon."""
+
+    max_len: int = 256
+
+    def check(self, value: Any) -> tuple[tuple[float, float], ...]:
+        if not isinstance(value, list) or len(value) == 1 or len(value) > self.max_len:
+            raise Invalid(self.allowed)
+        points = []
+        for p in value:
+            pair = isinstance(p, list) and len(p) == 2
+            if not (pair and all(_is_number(v) and math.isfinite(v) for v in p)):
+                raise Invalid(self.allowed)
+            points.append((float(p[0]), float(p[1])))
+        if len(points) == 2 and (points[0][0] == points[1][0] or points[0][1] == points[1][1]):
+            raise Invalid(self.allowed)
+        return tuple(points)
+
+    @property
+    def allowed(self) -> str:
+        return ("[] or a list of [x, y] pairs in metres: two opposite corners of a rectangle, "
+                "or three or more corners of a polygon")
+
+
+@dataclass(frozen=True)
 class Permutation:
     """The numbers 0..n-1, each once, in any order."""
 

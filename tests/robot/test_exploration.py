@@ -182,3 +182,15 @@ def test_plan_grid_line_free_and_nearest_free() -> None:
     assert g.line_free((0.05, 0.05), (0.45, 0.95)) and not g.line_free((0.05, 0.05), (0.95, 0.05))
     assert g.nearest_free(0.55, 0.55) in {(0.45, 0.55), (0.65, 0.55)}
     assert g.nearest_free(5.0, 5.0) is None
+
+
+def test_config_autopilot_bounds() -> None:
+    from pipeline.errors import InputError
+    from robot.config import config_from_dict
+
+    c = config_from_dict({"survey": {"autopilot_bounds": [[0, 0], [2.5, 1]]}})
+    assert c.survey.autopilot_bounds == ((0.0, 0.0), (2.5, 1.0))
+    assert bounds_polygon(c.survey.autopilot_bounds) == ((0, 0), (2.5, 0), (2.5, 1), (0, 1))
+    for bad in ([[0, 0]], [[0, 0], [0, 1]], [[0, "a"], [1, 1]], [[0, 0, 0], [1, 1, 1]], "0,0,1,1"):
+        with pytest.raises(InputError, match="autopilot_bounds"):
+            config_from_dict({"survey": {"autopilot_bounds": bad}})

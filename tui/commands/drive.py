@@ -17,6 +17,7 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from robot.config import Config, load_config, replace_section
+from tui.options import autopilot_bounds
 
 COLOR_CHOICES = ("auto", "truecolor", "256", "16")
 
@@ -34,6 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="simulator seed (default: [sim] seed)")
     p.add_argument("--bag-dir", help="where new bags go (default: [survey] bag_dir)")
     p.add_argument("--keyboard-only", action="store_true", help="do not look for a gamepad")
+    p.add_argument("--bounds", type=autopilot_bounds, default=None,
+                   help='the autopilot\'s area in metres: "X0,Y0,X1,Y1" or "x,y;x,y;x,y..." '
+                        "(default: [survey] autopilot_bounds, else the survey area)")
     p.add_argument("--epochs", type=int, help="maximum training epochs for `t` (default: the paper's 100)")
     p.add_argument("--colors", choices=COLOR_CHOICES, default="auto",
                    help="colour depth of the map (default: what the terminal reports)")
@@ -76,6 +80,10 @@ def config_for(args: argparse.Namespace) -> Config:
         config = replace_section(config, "survey", bag_dir=str(Path(args.bag_dir).expanduser()))
     if args.keyboard_only:
         config = replace_section(config, "teleop", source="keyboard")
+    if args.bounds == "all":
+        raise InputError('--bounds all: the TUI autopilot keeps to an area; give a rectangle or polygon')
+    if args.bounds is not None:
+        config = replace_section(config, "survey", autopilot_bounds=args.bounds)
     if args.epochs is not None and args.epochs < 1:
         raise InputError(f"--epochs must be >= 1, got {args.epochs}")
     return apply_floor_options(config, args)

@@ -106,9 +106,11 @@ def bounds_polygon(points: Sequence[Sequence[float]] | None) -> tuple[Point, ...
     """
     if points is None:
         return None
-    pts = [(float(p[0]), float(p[1])) for p in points]
-    if any(len(p) != 2 for p in points) or not all(math.isfinite(v) for p in pts for v in p):
+    if any(len(p) != 2 for p in points):
         raise ValueError("bounds: give [x, y] pairs in metres")
+    pts = [(float(p[0]), float(p[1])) for p in points]
+    if not all(math.isfinite(v) for p in pts for v in p):
+        raise ValueError("bounds: give finite [x, y] pairs in metres")
     if len(pts) == 2:
         (x0, y0), (x1, y1) = pts
         if x0 == x1 or y0 == y1:

@@ -78,7 +78,7 @@ def autopilot_bounds(text: str) -> tuple[tuple[float, float], ...] | str:
                 raise argparse.ArgumentTypeError(f"a rectangle is X0,Y0,X1,Y1, got {text!r}")
             points = [values[:2], values[2:]]
         polygon = bounds_polygon(points)
-    except (ValueError, IndexError) as exc:
+    except ValueError as exc:
         raise argparse.ArgumentTypeError(f"{exc} (got {text!r})") from None
     assert polygon is not None
     return polygon

@@ -80,10 +80,11 @@ def config_for(args: argparse.Namespace) -> Config:
         config = replace_section(config, "survey", bag_dir=str(Path(args.bag_dir).expanduser()))
     if args.keyboard_only:
         config = replace_section(config, "teleop", source="keyboard")
-    if args.bounds == "all":
+    bounds = getattr(args, "bounds", None)  # `locate` and others build their config here too
+    if bounds == "all":
         raise InputError('--bounds all: the TUI autopilot keeps to an area; give a rectangle or polygon')
-    if args.bounds is not None:
-        config = replace_section(config, "survey", autopilot_bounds=args.bounds)
+    if bounds is not None:
+        config = replace_section(config, "survey", autopilot_bounds=bounds)
     if args.epochs is not None and args.epochs < 1:
         raise InputError(f"--epochs must be >= 1, got {args.epochs}")
     return apply_floor_options(config, args)

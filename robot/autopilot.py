@@ -233,6 +233,22 @@ class PurePursuit:
         self.s_done = float(self._cum[self.seg])
 
 
+def _close_directions(scan: LaserScanData) -> tuple[np.ndarray, np.ndarray] | None:
+    """Unit vectors (base frame) toward the returns within the robot radius + AVOID_M, or None."""
+    r = np.asarray(scan.ranges, dtype=float)
+    near = np.isfinite(r) & (r >= scan.range_min) & (r < ROBOT_RADIUS_M + AVOID_M + LASER_X_M)
+    if not near.any():
+        return None
+    a = scan.angle_min + np.flatnonzero(near) * scan.angle_increment
+    px = LASER_X_M + r[near] * np.cos(a)
+    py = r[near] * np.sin(a)
+    d = np.hypot(px, py)
+    close = d < ROBOT_RADIUS_M + AVOID_M
+    if not close.any():
+        return None
+    return px[close] / d[close], py[close] / d[close]
+
+
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -512,16 +528,11 @@ class Autopilot:
         scan = self.sensing.scan()
         if scan is None or len(scan.ranges) == 0:
             return vx, vy
-        r = np.asarray(scan.ranges, dtype=float)
-        a = scan.angle_min + np.arange(r.size) * scan.angle_increment
-        ok = np.isfinite(r) & (r >= scan.range_min)
-        px = LASER_X_M + r[ok] * np.cos(a[ok])
-        py = r[ok] * np.sin(a[ok])
-        d = np.hypot(px, py)
-        close = d < ROBOT_RADIUS_M + AVOID_M
-        if not close.any():
+        if self._guard_scan is not scan:  # once per scan (10 Hz), not per poll
+            self._guard_scan, self._guard_dirs = scan, _close_directions(scan)
+        if self._guard_dirs is None:
             return vx, vy
-        nx, ny = px[close] / d[close], py[close] / d[close]
+        nx, ny = self._guard_dirs
         changed = False
         for _ in range(3):  # remove the approach toward the worst point, then re-check
             approach = vx * nx + vy * ny
@@ -532,6 +543,9 @@ class Autopilot:
             changed = True
         self.avoided += changed
         return vx, vy
+
+    _guard_scan: LaserScanData | None = None
+    _guard_dirs: tuple[np.ndarray, np.ndarray] | None = None
 
     def _check_stuck(self, now_ns: int) -> None:
         plan = self._plan

@@ -205,16 +205,33 @@ def reachable_mask(grid: PlanGrid, start: Point, previous: np.ndarray | None = N
     if previous is not None and previous.shape == free.shape and previous[c[1], c[0]] \
             and not (previous & ~free).any():
         seen |= previous
-    while True:  # grow by one ring per pass (vectorised flood fill)
-        grown = seen.copy()
-        grown[1:, :] |= seen[:-1, :]
-        grown[:-1, :] |= seen[1:, :]
-        grown[:, 1:] |= grown[:, :-1].copy()
-        grown[:, :-1] |= grown[:, 1:].copy()
-        grown &= free
-        if (grown == seen).all():
+    # Flood by whole runs: fill every row run of free cells that holds a reached cell, then every
+    # column run, then one 8-neighbour ring (diagonal steps); a few passes reach a whole floor.
+    rows, cols = _run_ids(free), _run_ids(free.T).T
+    count = int(seen.sum())
+    while True:
+        for ids in (rows, cols):
+            hit = np.zeros(int(ids.max()) + 2, dtype=bool)
+            hit[ids[seen]] = True
+            seen = free & hit[ids]
+        ring = seen.copy()
+        ring[1:, :] |= seen[:-1, :]
+        ring[:-1, :] |= seen[1:, :]
+        ring[:, 1:] |= ring[:, :-1].copy()
+        ring[:, :-1] |= ring[:, 1:].copy()
+        seen = ring & free
+        new = int(seen.sum())
+        if new == count:
             return seen
-        seen = grown
+        count = new
+
+
+def _run_ids(free: np.ndarray) -> np.ndarray:
+    """(ny, nx) int: the index of the row run of True cells each cell belongs to (−1 elsewhere)."""
+    start = free.copy()
+    start[:, 1:] &= ~free[:, :-1]
+    ids = np.cumsum(start.ravel()).reshape(free.shape) - 1
+    return np.where(free, ids, -1)
 
 
 def astar(grid: PlanGrid, a: Point, b: Point) -> list[Point] | None:

@@ -386,6 +386,12 @@ class Autopilot:
             self._plan = None
             return
         grid = self.view.grid
+        old = self._plan
+        if old is not None and old.phase == "explore" and old.goal is not None:
+            c = grid.cell(*old.goal)
+            ny, nx = self.reach.shape
+            if not (0 <= c[0] < nx and 0 <= c[1] < ny and self.reach[c[1], c[0]]):
+                self._drop_goal(now_ns, old.goal, "no longer reachable")  # the map closed the way
         goal = frontier_goal(self.view, start, self.reach, self.dropped_goals, ROBOT_RADIUS_M)
         if goal is not None:
             if self._arrived is not None and math.dist(self._arrived[0], goal) < 0.5:

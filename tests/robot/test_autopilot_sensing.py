@@ -105,3 +105,24 @@ def test_it_drives_on_a_map_given_to_it_with_no_session_at_all() -> None:
     state, _ = pilot.poll(0)
     assert pilot.phase == "cover" and len(pilot.route) > 2
     assert state.deadman and (state.x, state.y) != (0.0, 0.0)
+
+
+def test_a_goal_that_becomes_unreachable_is_dropped_and_reported() -> None:
+    from pipeline.grid import GridSpec
+
+    spec = GridSpec(0.0, 0.0, 0.05, 80, 40)
+    known = np.full(spec.shape, 0.5)
+    known[1:39, 1:50] = 0.1  # explored: the west part; unknown beyond x = 2.5 m
+    known[0, :] = known[-1, :] = known[:, 0] = 0.9
+    current = [known]
+    sensing = Sensing(pose=lambda: Pose2D(0.5, 1.0, 0.0), occupancy=lambda: (spec, current[0]))
+    pilot = Autopilot(sensing, Config(), bounds=None)
+    pilot.poll(0)
+    assert pilot.phase == "explore" and pilot.route[-1][0] > 2.0  # heading for the east frontier
+    walled = known.copy()
+    walled[:, 30] = 0.9  # a wall across the room appears at x = 1.5 m
+    current[0] = walled
+    pilot.poll(1_000_000_000)
+    texts = [n.text for n in pilot.drain_notices()]
+    assert any("dropped: no longer reachable" in t for t in texts), texts
+    assert pilot.phase != "explore" and not any(p[0] > 1.5 for p in pilot.route)

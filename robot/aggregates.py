@@ -14,10 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.channels import channel_of
-from pipeline.grid import CellAccumulator, GridSpec
+from pipeline.grid import CellAccumulator, CoverageQuality, GridSpec, coverage_quality
 from robot.devices import Pose2D, WifiScan
 
 NS_PER_S = 1_000_000_000
+TARGET_SHARE = 0.95  # "time to target": when this share of the reachable cells has its scans
 
 
 
@@ -88,9 +89,11 @@ class LiveAggregates:
         surveyable: (ny, nx) mask of the cells that count for coverage (survey area ∩ free floor).
     """
 
-    def __init__(self, spec: GridSpec, surveyable: np.ndarray | None = None) -> None:
+    def __init__(self, spec: GridSpec, surveyable: np.ndarray | None = None, target: int = 3) -> None:
         self.spec = spec
         self.surveyable = np.ones(spec.shape, bool) if surveyable is None else surveyable.astype(bool)
+        self.target = target  # scans per cell wanted (coverage quality)
+        self._target_ns: int | None = None  # when TARGET_SHARE of the cells first had `target` scans
         self._lock = threading.Lock()
         self._coverage = CellAccumulator(spec)
         self._heat: dict[str, CellAccumulator] = {}
@@ -113,6 +116,9 @@ class LiveAggregates:
             if rp is not None:
                 self._coverage.add(rp.x, rp.y, 1.0)
                 self._samples.append((rp.x, rp.y))
+                if self._target_ns is None and coverage_quality(
+                        self._coverage.count, self.surveyable, self.target).fraction >= TARGET_SHARE:
+                    self._target_ns = scan.end_ns
             for b, pose in placed:
                 row = self._aps.get(b.bssid)
                 if row is None:
@@ -181,6 +187,18 @@ class LiveAggregates:
         """Samples per cell (a copy) with the surveyable mask."""
         with self._lock:
             return Coverage(self.spec, self._coverage.count.copy(), self.surveyable.copy())
+
+    def quality(self) -> CoverageQuality:
+        """The coverage report over the surveyable cells, at `target` scans per cell."""
+        with self._lock:
+            return coverage_quality(self._coverage.count, self.surveyable, self.target)
+
+    def time_to_target_s(self) -> float | None:
+        """Seconds from the first sample until `TARGET_SHARE` of the cells had `target` scans."""
+        with self._lock:
+            if self._target_ns is None or self._first_ns is None:
+                return None
+            return (self._target_ns - self._first_ns) / NS_PER_S
 
     def rp_per_m2(self) -> float:
         """Reference points per covered square metre."""

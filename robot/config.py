@@ -29,6 +29,7 @@ from robot.config_rules import (
     ListOf,
     Number,
     Permutation,
+    Points,
     Rule,
     Text,
 )
@@ -133,6 +134,8 @@ class SurveyConfig:
     governor_autopilot: bool = setting(True, Flag())
     # teleop: "recording" = capped only while a bag is recorded (every scan then becomes a row)
     governor_teleop: str = setting("recording", Choice(("off", "recording", "always")))
+    # the autopilot's area: [[x, y], ...] (2 corners or a polygon); [] = the survey area
+    autopilot_bounds: tuple[tuple[float, float], ...] = setting((), Points())
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import numpy as np
 from pipeline import schema
 from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
-from pipeline.grid import GridSpec
+from pipeline.grid import CoverageQuality, GridSpec
 from robot import rosmsg
 from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
@@ -121,6 +121,36 @@ class SessionStats:
     autonomy_hold: str = ""  # why the autopilot was stopped ("" = not held; robot/supervision.py)
     presence_left_s: float | None = None  # until the presence key is due (autopilot with an operator)
     autonomous: bool = False  # an autonomous source (the autopilot) is driving
+    coverage: CoverageQuality | None = None  # scans per surveyable cell against [survey] samples_per_cell
+    time_to_target_s: float | None = None  # first sample → 95 % of the cells at the target
+
+
+class SensingFeed:
+    """The live state the session publishes for its survey features (the autopilot's `Sensing`).
+
+    It holds no device and no session, so a feature given it cannot reach the hardware or the
+    simulator behind them: the pose, the newest lidar scan, the estimator (its map) and the
+    current floor's aggregates (scans per cell).
+    """
+
+    def __init__(self, estimator: PoseEstimator, pose: Pose2D) -> None:
+        self.estimator = estimator
+        self.pose = pose
+        self.scan: LaserScanData | None = None
+        self.aggregates: LiveAggregates | None = None
+
+    def counts(self) -> tuple[GridSpec, np.ndarray]:
+        agg = self.aggregates
+        assert agg is not None
+        return agg.spec, agg.coverage().counts
+
+    def sensing(self) -> Any:
+        """A `robot.autopilot.Sensing` over this feed."""
+        from robot.autopilot import Sensing
+
+        occupancy = getattr(self.estimator, "occupancy", None)
+        return Sensing(pose=lambda: self.pose, scan=lambda: self.scan, occupancy=occupancy,
+                       counts=self.counts)
 
 
 class OdometryOnlyEstimator:
@@ -234,9 +264,23 @@ class SurveySession:
         self._floor, self._building = floor_setting(config.survey.floor, config.survey.building,
                                                     floor_name="config [survey] floor",
                                                     building_name="config [survey] building")
+        self.feed = SensingFeed(self.estimator, self.initial_pose)
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
+
+    @property
+    def aggregates(self) -> LiveAggregates:
         """The current floor's live aggregates (robot.aggregates.LiveAggregates)."""
+        return self._aggregates
+
+    @aggregates.setter
+    def aggregates(self, agg: LiveAggregates) -> None:
+        self._aggregates = agg
+        self.feed.aggregates = agg
+
+    def sensing(self) -> Any:
+        """What the autopilot may know (`robot.autopilot.Sensing`): pose, lidar, map, scan counts."""
+        return self.feed.sensing()
 
     # ------------------------------------------------------------ helpers
     def _new_aggregates(self) -> LiveAggregates:
@@ -248,7 +292,7 @@ class SurveySession:
             cx, cy = spec.centres()
             free = np.array([[bool(self.free_floor(float(x), float(y))) for x in cx] for y in cy])
             mask &= free
-        return LiveAggregates(spec, mask)
+        return LiveAggregates(spec, mask, target=self.config.survey.samples_per_cell)
 
     def _emit(self, level: str, kind: str, text: str) -> None:
         event = SessionEvent(self.clock.now_ns(), level, kind, text)
@@ -709,7 +753,7 @@ class SurveySession:
         self._speed = math.hypot(sample.twist.vx, sample.twist.vy)
         self.estimator.update_odom(sample.stamp_ns, sample.pose)
         map_pose = compose(self._map_to_odom, sample.pose)
-        self._map_pose = map_pose
+        self._map_pose = self.feed.pose = map_pose
         self._pose_t.append(sample.stamp_ns)
         self._pose_p.append(map_pose)
         horizon = sample.stamp_ns - int(_POSE_HISTORY_S * NS_PER_S)
@@ -756,7 +800,7 @@ class SurveySession:
         return self._latest_scan
 
     def _on_lidar(self, scan: LaserScanData) -> None:
-        self._latest_scan = scan
+        self._latest_scan = self.feed.scan = scan
         self.supervision.lidar_scan(scan.stamp_ns, scan.ranges)
         self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
         try:
@@ -851,6 +895,8 @@ class SurveySession:
             autonomy_hold=self.supervision.hold_reason,
             presence_left_s=self.supervision.presence_left_s(now) if is_autonomous(self._teleop) else None,
             autonomous=is_autonomous(self._teleop),
+            coverage=agg.quality(),
+            time_to_target_s=agg.time_to_target_s(),
         )
 
     # ------------------------------------------------------------ shutdown
@@ -883,5 +929,5 @@ class SurveySession:
         return self._closed
 
 
-__all__ = ["OdometryOnlyEstimator", "SessionEvent", "SessionStats", "SurveySession", "compose",
+__all__ = ["OdometryOnlyEstimator", "SensingFeed", "SessionEvent", "SessionStats", "SurveySession", "compose",
            "is_autonomous"]

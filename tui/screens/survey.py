@@ -314,7 +314,7 @@ class SurveyScreen(Screen[None]):
         from robot.autopilot import Autopilot
 
         self.session.set_presence_pad(getattr(self.backend.teleop, "gamepad", None))
-        self.session.set_teleop(Autopilot(self.backend.world, self.backend.config, self.session.current_pose))
+        self.session.set_teleop(Autopilot.for_session(self.session))
         self.autopilot = True
         self.note("autopilot on: covering the survey area (any drive key or a takes over, space stops)")
 

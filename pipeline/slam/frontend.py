@@ -226,7 +226,7 @@ class ScanMatchingSlam:
         spec = self.grid.spec()
         ix, iy, inside = spec.index(world[:, 0], world[:, 1])
         known = np.zeros(len(pts), dtype=bool)
-        known[inside] = self.grid.known()[iy[inside], ix[inside]]
+        known[inside] = self.grid.log[iy[inside], ix[inside]] != 0.0  # grid.known() at these cells
         if not known.any():
             return 0.0, 0.0
         fld = self.field()

@@ -58,11 +58,28 @@ class LikelihoodField:
     ) -> None:
         self.x0, self.y0, self.resolution, self.sigma = float(x0), float(y0), float(resolution), float(sigma)
         radius = max(1, int(np.ceil(3.0 * sigma / resolution)))
-        mass = occupied.astype(np.float32) if offsets is None else splat(occupied, offsets)
-        self.values = gaussian_blur(mass, radius, sigma / resolution)
+        # Splat and blur only the occupied cells' bounding box (+ the reach of both): the same
+        # numbers as over the whole grid, whose 4 m growth margins are empty.
+        self.values = np.zeros(occupied.shape, dtype=np.float32)
+        box = _bounding_box(occupied, radius + 2)
+        if box is not None:
+            occ = occupied[box]
+            mass = occ.astype(np.float32) if offsets is None else splat(occ, offsets[box])
+            self.values[box] = gaussian_blur(mass, radius, sigma / resolution)
+        self._padded: dict[tuple[int, int], np.ndarray] = {}
         self.ny, self.nx = self.values.shape
-        self._flat = self.values.reshape(-1).astype(np.float64)  # exact; float32 × float64 is slower
-        self._patch16 = (np.arange(4)[:, None] * self.nx + np.arange(4)[None, :]).reshape(-1)
+        # float64 (exact; float32 × float64 is slower), zero-padded so that every 4×4 patch of a
+        # point clamped into [-3, n + 2] cells lies inside the array: no bounds masks per lookup.
+        self._nxp = self.nx + 2 * _PAD
+        self._flat = zero_pad(self.values, _PAD, np.float64).reshape(-1)
+        # The flat indices of cell (i, j)'s 4×4 patch, rows j-1..j+2 × columns i-1..i+2, are
+        # (i, j) · stride + _patch16 (the padding and the -1 offsets folded into _patch16).
+        self._stride = np.array([1, self._nxp], dtype=np.int64)
+        self._patch16 = ((_PAD - 1) * (self._nxp + 1)
+                         + (np.arange(4)[:, None] * self._nxp + np.arange(4)[None, :]).reshape(-1))
+        self._origin = np.array([self.x0, self.y0])
+        self._clamp_lo = np.array([-3.0, -3.0])
+        self._clamp_hi = np.array([self.nx + 2.0, self.ny + 2.0])
         self.peak = max(1.0, float(self.values.max())) if self.values.size else 1.0
 
     # ------------------------------------------------------------------ lookups
@@ -82,40 +99,45 @@ class LikelihoodField:
         of equal value, and bilinear interpolation is flat between their centres — a half-cell
         plateau the pose can slide on (measured: a constant 2.5 cm offset at 5 cm cells).
         Catmull-Rom through [a, b, b, a] peaks midway. Cartographer interpolates the same way.
+        Cells outside the grid count as 0 (the map continues empty).
         """
-        patch, wx, dwx, wy, dwy, ok = self._patches(points, derivatives=True)
-        rows = _along_rows(patch, wy)  # interpolated along y, per column
-        drows = _along_rows(patch, dwy)
-        val = (rows * wx).sum(axis=1)
-        gx = (rows * dwx).sum(axis=1) / self.resolution
-        gy = (drows * wx).sum(axis=1) / self.resolution
-        val[~ok] = 0.0
-        gx[~ok] = 0.0
-        gy[~ok] = 0.0
+        patch, t = self._patches(points)
+        w = _catmull_rom(t, derivatives=True)  # (n, 2 axes, 8): weights, then their derivatives
+        rows = np.einsum("nji,nj->ni", patch, w[:, 1, :4])  # interpolated along y, per column
+        drows = np.einsum("nji,nj->ni", patch, w[:, 1, 4:])
+        val = np.einsum("ni,ni->n", rows, w[:, 0, :4])
+        gx = np.einsum("ni,ni->n", rows, w[:, 0, 4:]) / self.resolution
+        gy = np.einsum("ni,ni->n", drows, w[:, 0, :4]) / self.resolution
         return val, gx, gy
 
     def interpolate_values(self, points: np.ndarray) -> np.ndarray:
         """`interpolate`'s value alone (the same numbers), for scoring without gradients."""
-        patch, wx, _, wy, _, ok = self._patches(points, derivatives=False)
-        val = (_along_rows(patch, wy) * wx).sum(axis=1)
-        val[~ok] = 0.0
-        return val
+        patch, t = self._patches(points)
+        w = _catmull_rom(t, derivatives=False)
+        return np.einsum("ni,ni->n", np.einsum("nji,nj->ni", patch, w[:, 1]), w[:, 0])
 
-    def _patches(self, points: np.ndarray, derivatives: bool) -> tuple[np.ndarray, ...]:
-        """The 4×4 cell patch around each point [n, row j, column i], the Catmull-Rom weights in x
-        and y (and their derivatives, else None), and which points lie inside the field."""
-        u = (points[:, 0] - self.x0) / self.resolution - 0.5
-        v = (points[:, 1] - self.y0) / self.resolution - 0.5
-        i0 = np.floor(u).astype(np.int64)
-        j0 = np.floor(v).astype(np.int64)
-        ok = (i0 >= 1) & (i0 < self.nx - 2) & (j0 >= 1) & (j0 < self.ny - 2)
-        i0[~ok] = 1
-        j0[~ok] = 1
-        wx, dwx = _catmull_rom(u - i0, derivatives)
-        wy, dwy = _catmull_rom(v - j0, derivatives)
-        base = (j0 - 1) * self.nx + (i0 - 1)
+    def _patches(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The 4×4 cell patch around each point (n, row j, column i) and the point's fraction
+        (n, 2) in x and y inside the patch's second cell. Few, whole-array numpy calls: with
+        ~350 points per call, the per-call overhead is the matcher's cost, not the arithmetic."""
+        uv = (points - self._origin) / self.resolution
+        uv -= 0.5
+        np.maximum(uv, self._clamp_lo, out=uv)  # far outside: a patch of zeros
+        np.minimum(uv, self._clamp_hi, out=uv)
+        cell = np.floor(uv)
+        t = uv - cell
+        base = cell.astype(np.int64) @ self._stride  # flat index of the patch's first cell
         patch = self._flat[base[:, None] + self._patch16].reshape(-1, 4, 4)
-        return patch, wx, dwx, wy, dwy, ok
+        return patch, t
+
+    def padded_flat(self, pad: int, coarse: int = 1) -> np.ndarray:
+        """`values` (or its `coarse`×`coarse` sliding max) zero-padded by `pad` cells, flattened
+        (cached: the correlative search needs the same copy for every scan matched on this field)."""
+        key = (pad, coarse)
+        if key not in self._padded:
+            src = self.values if coarse <= 1 else self.sliding_max(coarse)
+            self._padded[key] = zero_pad(src, pad).reshape(-1)
+        return self._padded[key]
 
     def sliding_max(self, k: int) -> np.ndarray:
         """values' max over the k×k window whose lower-left cell is (iy, ix) (for coarse search)."""
@@ -132,26 +154,36 @@ class LikelihoodField:
         return out
 
 
-# Catmull-Rom as polynomial coefficients: weights of samples -1..2 = [1, t, t², t³] @ _CR.
+# Catmull-Rom as polynomial coefficients: weights of samples -1..2 = [1, t, t², t³] @ _CR, and
+# their derivatives in t beside them (_CR_WD: [1, t, t², t³] @ _CR_WD = [weights, d/dt weights]).
 _CR = 0.5 * np.array([[0, 2, 0, 0], [-1, 0, 1, 0], [2, -5, 4, -1], [-1, 3, -3, 1]], dtype=float)
-_CR_D = _CR[1:] * np.array([[1.0], [2.0], [3.0]])  # d/dt: [1, t, t²] @ _CR_D
+_CR_WD = np.hstack([_CR, np.vstack([_CR[1:] * np.array([[1.0], [2.0], [3.0]]), np.zeros((1, 4))])])
+_GATHER_MAX = 2_000_000  # field values gathered at once by correlative_search
+_PAD = 5  # zero cells around the field's flat copy (see LikelihoodField.__init__)
 
 
-def _catmull_rom(t: np.ndarray, derivatives: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-    """Weights (n, 4) of samples -1..2 at fraction t (n,), and their derivatives in t (or None)."""
-    powers = np.empty((len(t), 4))
+def _catmull_rom(t: np.ndarray, derivatives: bool = True) -> np.ndarray:
+    """Weights of samples -1..2 at fractions t (n, 2) → (n, 2, 4), or (n, 2, 8) with their
+    derivatives in t as the last four (one matrix product for both axes)."""
+    powers = np.empty((t.size, 4))
+    flat_t = t.reshape(-1)
     powers[:, 0] = 1.0
-    powers[:, 1] = t
-    powers[:, 2] = t * t
-    powers[:, 3] = powers[:, 2] * t
-    return powers @ _CR, (powers[:, :3] @ _CR_D if derivatives else None)
+    powers[:, 1] = flat_t
+    np.multiply(flat_t, flat_t, out=powers[:, 2])
+    np.multiply(powers[:, 2], flat_t, out=powers[:, 3])
+    coef = _CR_WD if derivatives else _CR
+    return (powers @ coef).reshape(*t.shape, coef.shape[1])
 
 
-def _along_rows(patch: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Σ_j patch[:, j, :] · w[:, j] — written out: the same sums as `(patch * w[:, :, None]).sum(1)`,
-    in the same order, at a third of the time (the matcher's hot loop)."""
-    return (patch[:, 0] * w[:, 0:1] + patch[:, 1] * w[:, 1:2]
-            + patch[:, 2] * w[:, 2:3] + patch[:, 3] * w[:, 3:4])
+def _bounding_box(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """(rows, columns) slices of the True cells' bounding box grown by `margin` (inside the array)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if not len(rows):
+        return None
+    cols = np.flatnonzero(mask[rows[0]:rows[-1] + 1].any(axis=0))
+    ny, nx = mask.shape
+    return (slice(max(0, rows[0] - margin), min(ny, rows[-1] + 1 + margin)),
+            slice(max(0, cols[0] - margin), min(nx, cols[-1] + 1 + margin)))
 
 
 def splat(occupied: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -163,17 +195,20 @@ def splat(occupied: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     i0 = np.floor(u).astype(np.int64)
     j0 = np.floor(v).astype(np.int64)
     fu, fv = u - i0, v - j0
-    out = np.zeros(ny * nx, dtype=np.float64)
-    for di, dj, w in (
-        (0, 0, (1 - fu) * (1 - fv)),
-        (1, 0, fu * (1 - fv)),
-        (0, 1, (1 - fu) * fv),
-        (1, 1, fu * fv),
-    ):
-        ii, jj = i0 + di, j0 + dj
-        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-        out += np.bincount(jj[ok] * nx + ii[ok], weights=w[ok], minlength=ny * nx)
+    # the four corners of every cell's splat, then one bincount
+    ii = np.concatenate([i0, i0 + 1, i0, i0 + 1])
+    jj = np.concatenate([j0, j0, j0 + 1, j0 + 1])
+    w = np.concatenate([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv])
+    ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+    out = np.bincount(jj[ok] * nx + ii[ok], weights=w[ok], minlength=ny * nx)
     return out.reshape(ny, nx).astype(np.float32)
+
+
+def zero_pad(a: np.ndarray, pad: int, dtype: type | None = None) -> np.ndarray:
+    """`a` with `pad` zero cells on every side (`np.pad`'s result, several times faster)."""
+    out = np.zeros((a.shape[0] + 2 * pad, a.shape[1] + 2 * pad), dtype=dtype or a.dtype)
+    out[pad:pad + a.shape[0], pad:pad + a.shape[1]] = a
+    return out
 
 
 def gaussian_blur(mask: np.ndarray, radius: int, sigma_cells: float) -> np.ndarray:
@@ -184,17 +219,13 @@ def gaussian_blur(mask: np.ndarray, radius: int, sigma_cells: float) -> np.ndarr
     kernel = np.exp(-(np.arange(-radius, radius + 1) ** 2) / (2.0 * sigma_cells**2)).astype(np.float32)
     src = mask.astype(np.float32)
     ny, nx = src.shape
-    out = src
-    for axis, n in ((1, nx), (0, ny)):
-        pad = [(0, 0), (0, 0)]
-        pad[axis] = (radius, radius)
-        padded = np.pad(out, pad)
-        acc = np.zeros_like(src)
-        for i, w in enumerate(kernel):
-            sl = [slice(None), slice(None)]
-            sl[axis] = slice(i, i + n)
-            acc += w * padded[tuple(sl)]
-        out = acc
+    padded = zero_pad(src, radius)
+    rows = np.zeros((ny + 2 * radius, nx), dtype=np.float32)  # along x (the padding rows stay 0)
+    for i, w in enumerate(kernel):
+        rows += w * padded[:, i:i + nx]
+    out = np.zeros_like(src)
+    for i, w in enumerate(kernel):  # then along y
+        out += w * rows[i:i + ny]
     return out / kernel.sum()
 
 
@@ -239,46 +270,60 @@ def correlative_search(
     w = max(1, round(linear_window / res))
     n_ang = max(0, round(angular_window / angular_step))
     angles = prior[2] + angular_step * np.arange(-n_ang, n_ang + 1)
-    fine = np.pad(field.values, w + coarse).reshape(-1)
+    fine = field.padded_flat(w + coarse)
     nxp = field.nx + 2 * (w + coarse)
     coarse_vals = None
     if coarse > 1:
-        coarse_vals = np.pad(field.sliding_max(coarse), w + coarse).reshape(-1)
+        coarse_vals = field.padded_flat(w + coarse, coarse)
         steps = np.arange(-w, w + 1, coarse)
     else:
         steps = np.arange(-w, w + 1)
     dy, dx = np.meshgrid(steps, steps, indexing="ij")
-    offsets = (dy * nxp + dx).reshape(-1)
+    dx, dy = dx.reshape(-1), dy.reshape(-1)
+    offsets = dy * nxp + dx
+    # Every angle's points at once: (angles, points) flat indices into the padded grid. Points
+    # outside the padded grid look up a zero cell (the padding border).
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    px, py = points[None, :, 0], points[None, :, 1]
+    pad = w + coarse
+    ix = np.floor((prior[0] + c * px - s * py - field.x0) / res).astype(np.int64)
+    iy = np.floor((prior[1] + s * px + c * py - field.y0) / res).astype(np.int64)
+    np.maximum(ix, 0, out=ix)
+    np.minimum(ix, field.nx - 1, out=ix)
+    np.maximum(iy, 0, out=iy)
+    np.minimum(iy, field.ny - 1, out=iy)
+    bases = (iy + pad) * nxp + (ix + pad)
+    n = max(1, len(points))
+    if coarse_vals is None:
+        # (angles, offsets) sums, in chunks of angles that bound the gathered array (~2M values);
+        # the first maximum in angle-major order, as a loop over angles would.
+        chunk = max(1, _GATHER_MAX // (len(offsets) * n))
+        scores = np.concatenate([
+            fine[bases[i:i + chunk, None, :] + offsets[None, :, None]].sum(axis=2)
+            for i in range(0, len(angles), chunk)
+        ])
+        a, k = np.unravel_index(int(np.argmax(scores)), scores.shape)
+        pose = np.array([prior[0] + dx[k] * res, prior[1] + dy[k] * res, wrap(angles[a])])
+        return pose, float(scores[a, k]) / n
     best = (-1.0, prior.copy())
-    for theta in angles:
-        pts = transform_points(np.array([prior[0], prior[1], theta]), points)
-        ix = np.floor((pts[:, 0] - field.x0) / res).astype(np.int64) + w + coarse
-        iy = np.floor((pts[:, 1] - field.y0) / res).astype(np.int64) + w + coarse
-        # Points outside the padded grid look up a zero cell (the padding border).
-        ix = np.clip(ix, w + coarse, field.nx + w + coarse - 1)
-        iy = np.clip(iy, w + coarse, field.ny + w + coarse - 1)
-        base = iy * nxp + ix
-        if coarse_vals is None:
-            scores = fine[base[None, :] + offsets[:, None]].sum(axis=1)
-            k = int(np.argmax(scores))
-            cand_score, cand_off = scores[k], (int(dx.reshape(-1)[k]), int(dy.reshape(-1)[k]))
-        else:
-            upper = coarse_vals[base[None, :] + offsets[:, None]].sum(axis=1)
-            order = np.argsort(upper)[::-1][:top]
-            cand_score, cand_off = -1.0, (0, 0)
-            sub = np.arange(coarse)
-            sdy, sdx = np.meshgrid(sub, sub, indexing="ij")
-            for k in order:
-                if upper[k] <= best[0] * len(points):
-                    break  # bound: no fine pose inside can beat the best so far
-                ox, oy = int(dx.reshape(-1)[k]), int(dy.reshape(-1)[k])
-                fo = ((oy + sdy) * nxp + (ox + sdx)).reshape(-1)
-                s = fine[base[None, :] + fo[:, None]].sum(axis=1)
-                j = int(np.argmax(s))
-                if s[j] > cand_score:
-                    cand_score = s[j]
-                    cand_off = (ox + int(sdx.reshape(-1)[j]), oy + int(sdy.reshape(-1)[j]))
-        mean = float(cand_score) / max(1, len(points))
+    sub = np.arange(coarse)
+    sdy, sdx = np.meshgrid(sub, sub, indexing="ij")
+    sdx, sdy = sdx.reshape(-1), sdy.reshape(-1)
+    for theta, base in zip(angles, bases, strict=True):
+        upper = coarse_vals[base[None, :] + offsets[:, None]].sum(axis=1)
+        order = np.argsort(upper)[::-1][:top]
+        cand_score, cand_off = -1.0, (0, 0)
+        for k in order:
+            if upper[k] <= best[0] * len(points):
+                break  # bound: no fine pose inside can beat the best so far
+            ox, oy = int(dx[k]), int(dy[k])
+            fo = (oy + sdy) * nxp + (ox + sdx)
+            sc = fine[base[None, :] + fo[:, None]].sum(axis=1)
+            j = int(np.argmax(sc))
+            if sc[j] > cand_score:
+                cand_score = sc[j]
+                cand_off = (ox + int(sdx[j]), oy + int(sdy[j]))
+        mean = float(cand_score) / n
         if mean > best[0]:
             best = (mean, np.array([prior[0] + cand_off[0] * res, prior[1] + cand_off[1] * res, wrap(theta)]))
     return best[1], best[0]
@@ -309,14 +354,18 @@ def refine(
     n = max(1, len(points))
     reg = np.diag(np.broadcast_to(np.asarray(prior_weight, dtype=float), (3,))) * n
     use_prior = prior is not None and bool(np.any(reg > 0))
-    px, py = points[:, 0], points[:, 1]
     peak = field.peak
 
     def linearise(q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        c, s = np.cos(q[2]), np.sin(q[2])
-        val, gx, gy = field.interpolate(transform_points(q, points))
+        world = transform_points(q, points)
+        val, gx, gy = field.interpolate(world)
         r = peak - val
-        jac = -np.stack([gx, gy, gx * (-s * px - c * py) + gy * (c * px - s * py)], axis=1)
+        # ∂r/∂(x, y, yaw) = -∇L · [I | ∂(R·p)/∂yaw], and ∂(R·p)/∂yaw = (-(R·p)_y, (R·p)_x).
+        rot = world - q[:2]
+        jac = np.empty((len(points), 3))
+        np.negative(gx, out=jac[:, 0])
+        np.negative(gy, out=jac[:, 1])
+        jac[:, 2] = gx * rot[:, 1] - gy * rot[:, 0]
         cost = float(r @ r)
         if use_prior:
             d = q - prior
@@ -378,16 +427,17 @@ def score_curvature(field: LikelihoodField, points: np.ndarray, pose: np.ndarray
     if len(points) == 0:
         return np.zeros((2, 2))
 
-    def score(dx: float, dy: float) -> float:
-        val = field.interpolate_values(transform_points(pose + np.array([dx, dy, 0.0]), points))
-        return float(np.minimum(val, 1.0).mean())
-
-    s0 = score(0.0, 0.0)
+    # The nine probes in one lookup: the scan at the pose, shifted along ±x, ±y and both diagonals.
     q = step / math.sqrt(2.0)
-    dx = s0 - 0.5 * (score(step, 0.0) + score(-step, 0.0))
-    dy = s0 - 0.5 * (score(0.0, step) + score(0.0, -step))
-    d1 = s0 - 0.5 * (score(q, q) + score(-q, -q))
-    d2 = s0 - 0.5 * (score(q, -q) + score(-q, q))
+    shifts = np.array([[0, 0], [step, 0], [-step, 0], [0, step], [0, -step],
+                       [q, q], [-q, -q], [q, -q], [-q, q]])
+    world = transform_points(pose, points)
+    probes = (world[None, :, :] + shifts[:, None, :]).reshape(-1, 2)
+    s = np.minimum(field.interpolate_values(probes), 1.0).reshape(len(shifts), -1).mean(axis=1)
+    dx = s[0] - 0.5 * (s[1] + s[2])
+    dy = s[0] - 0.5 * (s[3] + s[4])
+    d1 = s[0] - 0.5 * (s[5] + s[6])
+    d2 = s[0] - 0.5 * (s[7] + s[8])
     cxy = (d1 - d2) / step**2
     return np.array([[2.0 * dx / step**2, cxy], [cxy, 2.0 * dy / step**2]])
 

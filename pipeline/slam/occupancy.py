@@ -131,21 +131,26 @@ class OccupancyGrid:
             step = 0.5 * r
             k = int(np.ceil(length.max() / step)) + 1
             t = np.arange(k) * step  # distance along the ray
-            keep = t[None, :] < (length[:, None] - max(r, self.free_margin))
+            # Samples t < length - margin of each ray, concatenated (rays differ in length:
+            # a rectangular rays × longest-ray array would be mostly discarded).
+            counts = np.searchsorted(t, length - max(r, self.free_margin), side="left")
+            ray = np.repeat(np.arange(len(rays)), counts)
+            along = t[np.arange(len(ray)) - np.repeat(np.cumsum(counts) - counts, counts)]
             unit = delta / np.maximum(length, 1e-9)[:, None]
-            px = origin[0] + unit[:, 0:1] * t[None, :]
-            py = origin[1] + unit[:, 1:2] * t[None, :]
-            free[self._flat(px[keep], py[keep])] = True
+            px = origin[0] + unit[ray, 0] * along
+            py = origin[1] + unit[ray, 1] * along
+            free[self._flat(px, py)] = True
         hit = np.zeros(self.log.size, dtype=bool)
         hit_idx = self._flat(hits[:, 0], hits[:, 1])
         hit[hit_idx] = True
         cx = self.x0 + (hit_idx % self.nx + 0.5) * r
         cy = self.y0 + (hit_idx // self.nx + 0.5) * r
-        size = self.log.size
+        cells, which = np.unique(hit_idx, return_inverse=True)  # sums per hit cell, not per grid cell
+        which = which.reshape(-1)
         sums = self._hit_sum.reshape(-1, 2)
-        sums[:, 0] += np.bincount(hit_idx, weights=hits[:, 0] - cx, minlength=size).astype(np.float32)
-        sums[:, 1] += np.bincount(hit_idx, weights=hits[:, 1] - cy, minlength=size).astype(np.float32)
-        self._hit_n.reshape(-1)[:] += np.bincount(hit_idx, minlength=size).astype(np.float32)
+        sums[cells, 0] += np.bincount(which, weights=hits[:, 0] - cx).astype(np.float32)
+        sums[cells, 1] += np.bincount(which, weights=hits[:, 1] - cy).astype(np.float32)
+        self._hit_n.reshape(-1)[cells] += np.bincount(which).astype(np.float32)
         free &= ~hit
         flat = self.log.reshape(-1)
         flat[free] += self.l_free
@@ -175,9 +180,11 @@ class OccupancyGrid:
 
     def hit_offsets(self) -> np.ndarray:
         """(ny, nx, 2) mean hit position in each cell relative to its centre, in cells (−0.5..0.5)."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            off = self._hit_sum / (self._hit_n[..., None] * self.resolution)
-        return np.clip(np.nan_to_num(off), -0.5, 0.5)
+        off = np.zeros_like(self._hit_sum)
+        cells = np.flatnonzero(self._hit_n)  # only cells with hits (a few % of the grid); others 0
+        mean = self._hit_sum.reshape(-1, 2)[cells] / (self._hit_n.reshape(-1)[cells, None] * self.resolution)
+        off.reshape(-1, 2)[cells] = np.minimum(np.maximum(mean, -0.5), 0.5)
+        return off
 
     def snapshot(self) -> tuple[GridSpec, np.ndarray]:
         """(spec, probability) copy for a display (the TUI's map panel)."""

@@ -9,12 +9,11 @@ is moved into the robot frame at one reference time.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from pipeline.slam.se2 import compose, relative
 
 
 @dataclass(frozen=True)
@@ -54,12 +53,28 @@ def scan_points(
         max_range: optionally ignore returns beyond this (far returns are sparse and noisy).
     """
     r = np.asarray(ranges, dtype=float)
-    idx = np.arange(len(r))
     hi = range_max if max_range is None else min(range_max, max_range)
-    ok = np.isfinite(r) & (r >= max(range_min, 1e-3)) & (r <= hi)
-    a = angle_min + angle_increment * idx[ok]
-    pts = np.stack([r[ok] * np.cos(a), r[ok] * np.sin(a)], axis=1)
-    return ScanPoints(points=pts, times=idx[ok] * time_increment, beams=len(r), time_increment=time_increment)
+    ok = np.flatnonzero(np.isfinite(r) & (r >= max(range_min, 1e-3)) & (r <= hi))
+    cos_a, sin_a = _beam_trig(len(r), float(angle_min), float(angle_increment))
+    rk = r[ok]
+    pts = np.empty((len(ok), 2))
+    np.multiply(rk, cos_a[ok], out=pts[:, 0])
+    np.multiply(rk, sin_a[ok], out=pts[:, 1])
+    return ScanPoints(points=pts, times=ok * time_increment, beams=len(r), time_increment=time_increment)
+
+
+_TRIG: dict[tuple[int, float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _beam_trig(beams: int, angle_min: float, angle_increment: float) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of every beam's angle (cached: a lidar's scans all share them)."""
+    key = (beams, angle_min, angle_increment)
+    if key not in _TRIG:
+        if len(_TRIG) >= 8:  # a few scan geometries at most; never grow without bound
+            _TRIG.clear()
+        a = angle_min + angle_increment * np.arange(beams)
+        _TRIG[key] = (np.cos(a), np.sin(a))
+    return _TRIG[key]
 
 
 def deskew(
@@ -81,16 +96,24 @@ def deskew(
     if len(points) == 0:
         return points.reshape(0, 2)
     mount = np.asarray(laser_mount, dtype=float)
+    px, py = points[:, 0], points[:, 1]
+    mx, my, m_yaw = float(mount[0]), float(mount[1]), float(mount[2])
     if pose_at is None:
-        frames = np.broadcast_to(mount, (len(points), 3))
-    else:
-        # Beams in a scan share ~10 distinct motion states; evaluate per beam anyway (cheap).
-        poses = pose_at(np.concatenate([[ref_time], times]))
-        frames = compose(relative(poses[0], poses[1:]), mount)
-    c, s = np.cos(frames[:, 2]), np.sin(frames[:, 2])
-    out = np.empty_like(points, dtype=float)
-    out[:, 0] = frames[:, 0] + c * points[:, 0] - s * points[:, 1]
-    out[:, 1] = frames[:, 1] + s * points[:, 0] + c * points[:, 1]
+        cf, sf = math.cos(m_yaw), math.sin(m_yaw)
+        return np.column_stack([mx + cf * px - sf * py, my + sf * px + cf * py])
+    # Each beam's frame: relative(ref pose, beam pose) ∘ mount, written out (the same numbers
+    # as se2.compose/relative, with one cos/sin per beam instead of three).
+    poses = pose_at(np.concatenate([[ref_time], times]))
+    x0, y0, yaw0 = poses[0]
+    c0, s0 = math.cos(yaw0), math.sin(yaw0)
+    dx, dy = poses[1:, 0] - x0, poses[1:, 1] - y0
+    turn = poses[1:, 2] - yaw0
+    ct, st = np.cos(turn), np.sin(turn)
+    cm, sm = math.cos(m_yaw), math.sin(m_yaw)
+    cf, sf = ct * cm - st * sm, st * cm + ct * sm  # cos, sin of turn + mount yaw
+    out = np.empty((len(points), 2))
+    out[:, 0] = c0 * dx + s0 * dy + ct * mx - st * my + cf * px - sf * py
+    out[:, 1] = c0 * dy - s0 * dx + st * mx + ct * my + sf * px + cf * py
     return out
 
 

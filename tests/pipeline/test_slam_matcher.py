@@ -67,20 +67,24 @@ def test_interpolation_is_catmull_rom_and_values_alone_are_the_same_numbers():
     def cr(t: float) -> np.ndarray:
         return 0.5 * np.array([-t**3 + 2 * t**2 - t, 3 * t**3 - 5 * t**2 + 2,
                                -3 * t**3 + 4 * t**2 + t, t**3 - t**2])
+    padded = np.pad(field.values.astype(float), 8)  # outside the grid the map is empty (0)
+    outside = 0
     for k in range(0, 500, 7):
         u = (pts[k, 0] + 1.0) / 0.05 - 0.5
         v = (pts[k, 1] - 2.0) / 0.05 - 0.5
         i0, j0 = int(np.floor(u)), int(np.floor(v))
-        if not (1 <= i0 < field.nx - 2 and 1 <= j0 < field.ny - 2):
-            assert val[k] == gx[k] == gy[k] == 0.0
-            continue
-        patch = field.values[j0 - 1:j0 + 3, i0 - 1:i0 + 3].astype(float)
+        outside += not (1 <= i0 < field.nx - 2 and 1 <= j0 < field.ny - 2)
+        patch = padded[j0 + 7:j0 + 11, i0 + 7:i0 + 11]
         assert val[k] == pytest.approx(cr(v - j0) @ patch @ cr(u - i0), abs=1e-12)
+    assert outside > 3  # the edge (patches partly off the grid) was tested too
+    far = np.array([[-30.0, 2.5], [0.0, 40.0], [1e6, -1e6]])  # far off the grid: 0, no gradient
+    assert not np.any(np.concatenate(field.interpolate(far)))
     h = 1e-6  # the gradient is the value's derivative
     dx = np.array([h, 0.0])
     num_gx = (field.interpolate_values(pts + dx) - field.interpolate_values(pts - dx)) / (2 * h)
-    inside = val != 0
-    np.testing.assert_allclose(gx[inside], num_gx[inside], atol=1e-4)
+    num_gy = (field.interpolate_values(pts + dx[::-1]) - field.interpolate_values(pts - dx[::-1])) / (2 * h)
+    np.testing.assert_allclose(gx, num_gx, atol=1e-4)
+    np.testing.assert_allclose(gy, num_gy, atol=1e-4)
 
 
 def test_correlative_search_recovers_an_offset_and_refinement_is_subcentimetre():

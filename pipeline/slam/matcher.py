@@ -377,34 +377,40 @@ def refine(
     # so plain Gauss-Newton overshoots; damping with a cost check converges.
     cost, jac, r, val = linearise(pose)
     mu = 3.0  # start damped: from 1e-2, the first 3-4 steps were rejected on almost every scan
+    eye3 = np.eye(3)
     it = 0
+    hess = grad = None
     for it in range(1, iterations + 1):  # noqa: B007 - `it` is reported
-        hess = jac.T @ jac + reg
-        grad = jac.T @ r
-        if use_prior:
-            d = pose - prior
-            d[2] = wrap(d[2])
-            grad = grad + reg @ d
-        # The trace term keeps unconstrained directions (a corridor's axis) from taking huge steps
-        # that the trust region would then scale the useful part of the step down with.
-        damped = hess + mu * np.diag(np.diag(hess)) + (1e-2 * np.trace(hess) / 3.0 + 1e-9) * np.eye(3)
+        if hess is None:  # the pose moved (a rejected step leaves JᵀJ and the gradient as they were)
+            hess = jac.T @ jac + reg
+            grad = jac.T @ r
+            if use_prior:
+                d = pose - prior
+                d[2] = wrap(d[2])
+                grad = grad + reg @ d
+            diag = np.diag(hess)
+            # The trace term keeps unconstrained directions (a corridor's axis) from taking huge
+            # steps that the trust region would then scale the useful part of the step down with.
+            floor = (1e-2 * float(diag.sum()) / 3.0 + 1e-9) * eye3 + hess
         try:
-            step = -np.linalg.solve(damped, grad)
+            step = -np.linalg.solve(floor + mu * np.diag(diag), grad)
         except np.linalg.LinAlgError:
             break
-        lin = float(np.hypot(step[0], step[1]))
+        lin = math.hypot(step[0], step[1])
         if lin > field.sigma:  # the field is only informative within a few σ
             step *= field.sigma / lin
         trial = pose + step
         trial[2] = wrap(trial[2])
         t_cost, t_jac, t_r, t_val = linearise(trial)
+        small = lin < 2e-4 and abs(step[2]) < 2e-4
         if t_cost < cost:
             gain = cost - t_cost
             pose, cost, jac, r, val = trial, t_cost, t_jac, t_r, t_val
+            hess = None
             mu = max(mu / 3.0, 1e-6)
-            if (lin < 2e-4 and abs(step[2]) < 2e-4) or gain < 1e-4 * cost:
+            if small or gain < 1e-4 * cost:
                 break
-        elif lin < 2e-4 and abs(step[2]) < 2e-4:
+        elif small:
             break  # even a step this small does not lower the cost: converged (more damping only shrinks it)
         else:
             mu *= 4.0

@@ -6,10 +6,27 @@ per-stage table: simulator physics + sensor synthesis, the session's device call
 (odometry, message building), the control tick (autopilot + safety), message serialization, and
 the bag writer thread — in CPU seconds, so the table means the same on a busy machine.
 
-    /work/venv/bin/python -m benchmarks.sim_speed [--duration 320] [--seed 1] [--storage sqlite3|mcap]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.sim_speed [--duration 320] [--seed 1]
+        [--storage sqlite3|mcap]
+
+The pose estimator is the configured one (the default "auto" = the live lidar scan matcher in the
+simulator); its own CPU per scan is a row of the table, and the ATE of the live pose
+(/survey/pose) against /sim/ground_truth closes the report: a speed-up must leave it unchanged.
+
+Measured (office, seed 1, `--duration 60`, CPU seconds of this process; same machine, same
+load, old and new tree back to back — see docs/slam.md, "Speed of the live matcher"):
+
+| 2026-12-18 | CPU s / sim s | × real time | lidar callbacks | of which estimator | ATE live |
+|---|---|---|---|---|---|
+| before (798a99a) | see docs/slam.md | | | | |
 """
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as on the robot (before numpy loads)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import tempfile
@@ -17,6 +34,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from pipeline import bagread
+from pipeline.slam.ate import ate
 from robot.autopilot import Autopilot
 from robot.clock import SimClock
 from robot.config import Config, replace_section
@@ -67,6 +86,9 @@ def main() -> None:
             session.set_teleop(pilot)
             session.control_tick = timed("control_tick", session.control_tick)  # type: ignore[method-assign]
             sim.advance_to = timed("advance_to", sim.advance_to)  # type: ignore[method-assign]
+            estimator = session.estimator
+            if hasattr(estimator, "update_scan"):
+                estimator.update_scan = timed("estimator", estimator.update_scan)
             out = Path(tmp) / "bag"
             wall0, cpu0, main0 = time.perf_counter(), time.process_time(), time.thread_time()
             session.start_recording(out)
@@ -79,13 +101,17 @@ def main() -> None:
             written = recorder.counts().total_written if recorder is not None else 0
             size = bag_size(out)
             parts.close()
+            with bagread.open_bag(out) as bag:
+                live = ate(bagread.read_trajectory(bag, "survey"), bagread.read_ground_truth(bag))
     finally:
         BagRecorder.write = original_write  # type: ignore[method-assign]
 
     callbacks = sum(spent[n] for n in STAGES)
     rows = [
         ("simulator physics + sensor synthesis", spent["advance_to"] - callbacks, calls["advance_to"]),
-        *((label, spent[name], calls[name]) for name, label in STAGES.items()),
+        *((label, spent[name], calls[name]) for name, label in STAGES.items() if name != "_on_lidar"),
+        (STAGES["_on_lidar"], spent["_on_lidar"], calls["_on_lidar"]),
+        ("  of which the pose estimator (update_scan)", spent["estimator"], calls["estimator"]),
         ("control tick (autopilot + safety + /cmd_vel)", spent["control_tick"], calls["control_tick"]),
         ("  of which autopilot", spent["autopilot"], calls["autopilot"]),
         ("  message serialization (inside the above)", spent["serialize"], calls["serialize"]),
@@ -100,6 +126,9 @@ def main() -> None:
     for label, secs, n in rows:
         per = f"{secs / n * 1e6:8.1f}" if n else f"{'':>8}"
         print(f"{label:<66} {secs:7.2f} {100 * secs / cpu:5.1f}% {n:7d} {per}")
+    print()
+    print(f"CPU per simulated second {cpu / args.duration:.3f} s; live pose (/survey/pose) ATE RMSE "
+          f"{live.rmse * 100:.2f} cm, max {live.max * 100:.2f} cm, yaw {live.yaw_rmse_deg:.2f}°")
 
 
 if __name__ == "__main__":

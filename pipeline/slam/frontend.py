@@ -186,12 +186,23 @@ class ScanMatchingSlam:
             return self._fallback(predicted, f"degraded: lidar dropout ({len(pts)} returns)", match_pts)
 
         lin, ang, coarse = p.linear_window, p.angular_window, p.coarse
+        match = None
         if self._poor_streak:
             # Lost after poor matches (a fast turn the prior missed, a kidnap): search wider
             # until a good match is found again.
             lin, ang, coarse = min(4 * lin, 0.6), min(4 * ang, math.radians(45.0)), max(coarse, 4)
-        start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse=coarse)
-        match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted, p.prior_weights)
+        else:
+            # Tracking: refine from the prediction first. When that converges inside the
+            # search's central cell and angle step with a good score, the correlative search
+            # would have returned the prediction itself (it did on all 599 matched scans of a
+            # 60 s office survey) and is skipped; otherwise search and refine as usual.
+            match = refine(fld, match_pts, predicted, p.iterations, p.degenerate_ratio, predicted,
+                           p.prior_weights)
+            if not self._near_prediction(match, predicted):
+                match = None
+        if match is None:
+            start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse=coarse)
+            match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted, p.prior_weights)
         known_frac, score = self._quality(match, match_pts)
         self._poor_streak = self._poor_streak + 1 if score < p.min_score else 0
         if known_frac < p.min_known_fraction or score < p.min_score:
@@ -221,6 +232,15 @@ class ScanMatchingSlam:
         )
 
     # ------------------------------------------------------------------ internals
+    def _near_prediction(self, match: Match, predicted: np.ndarray) -> bool:
+        """The refinement from the prediction stayed in the search grid's central pose (less
+        than half a cell and half an angle step away) and explains the scan (score ≥ min_score)."""
+        p = self.params
+        d = match.pose - predicted
+        half = 0.5 * self.grid.resolution
+        return bool(abs(d[0]) < half and abs(d[1]) < half and abs(wrap(d[2])) < 0.5 * p.angular_step
+                    and match.score >= p.min_score)
+
     def _quality(self, match: Match, pts: np.ndarray) -> tuple[float, float]:
         world = transform_points(match.pose, pts)
         spec = self.grid.spec()

@@ -198,3 +198,35 @@ def test_deskew_and_scan_points_equal_the_se2_definitions():
         still = np.column_stack([mount[0] + c0 * p[:, 0] - s0 * p[:, 1],
                                  mount[1] + s0 * p[:, 0] + c0 * p[:, 1]])
         np.testing.assert_allclose(deskew(p, sp.times, 0.1, None, mount), still, atol=1e-12)
+
+
+def test_tracking_skips_the_search_only_when_refining_the_prediction_stays_in_its_central_cell(monkeypatch):
+    import pipeline.slam.frontend as frontend
+
+    searches: list[np.ndarray] = []
+    real_search = frontend.correlative_search
+
+    def counted(field, points, prior, *args, **kwargs):
+        searches.append(prior.copy())
+        return real_search(field, points, prior, *args, **kwargs)
+
+    monkeypatch.setattr(frontend, "correlative_search", counted)
+    slam = frontend.ScanMatchingSlam()
+    rng = np.random.default_rng(5)
+    true = np.column_stack([np.linspace(2.0, 2.3, 8), np.full(8, 5.0), np.linspace(0.0, 0.1, 8)])
+
+    def process(pose: np.ndarray, odom: np.ndarray):
+        r, a0, inc = scan_at(office_room(), pose, rng=rng)
+        return slam.process(scan_points(r, a0, inc, 0.05, 16).points, odom, np.zeros(2))
+
+    for pose in true:  # exact odometry: the prediction is right, no search is needed
+        res = process(pose, pose)
+    assert searches == []
+    assert math.hypot(*(res.pose[:2] - true[-1, :2])) < 0.01
+    # Odometry 8 cm and 2° off: the refinement from it cannot stay within half a cell, so the
+    # search runs, and the pose is found all the same.
+    wrong = true[-1] + np.array([0.08, -0.03, math.radians(2.0)])
+    res = process(true[-1], wrong)
+    assert len(searches) == 1
+    assert res.matched and math.hypot(*(res.pose[:2] - true[-1, :2])) < 0.01
+    assert abs(math.degrees(wrap(res.pose[2] - true[-1, 2]))) < 0.3

@@ -201,7 +201,7 @@ class ScanMatchingSlam:
             if not self._near_prediction(match, predicted):
                 match = None
         if match is None:
-            start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse=coarse)
+            start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse)
             match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted, p.prior_weights)
         known_frac, score = self._quality(match, match_pts)
         self._poor_streak = self._poor_streak + 1 if score < p.min_score else 0

@@ -202,7 +202,8 @@ class ScanMatchingSlam:
                 match = None
         if match is None:
             start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse)
-            match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted, p.prior_weights)
+            match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted,
+                           p.prior_weights)
         known_frac, score = self._quality(match, match_pts)
         self._poor_streak = self._poor_streak + 1 if score < p.min_score else 0
         if known_frac < p.min_known_fraction or score < p.min_score:

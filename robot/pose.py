@@ -20,8 +20,8 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from pipeline.slam.frontend import STATUS_OK, ScanMatchingSlam, ScanResult, SlamParams
-from pipeline.slam.scan import deskew, scan_points
-from pipeline.slam.se2 import interpolate
+from pipeline.slam.scan import deskew_at_poses, scan_points
+from pipeline.slam.se2 import wrap
 from robot.config import Config
 from robot.devices import LaserScanData, Pose2D, PoseEstimator
 
@@ -91,13 +91,15 @@ class ScanMatchEstimator:
             return None
         scan_s = (scan.stamp_ns - origin) * NS
         ref = scan_s + max(0, sp.beams - 1) * scan.time_increment  # the last beam's time
-        pose_at = _odom_lookup(history)
-        odom_ref = pose_at(np.array([ref]))[0]
-        points = deskew(sp.points, scan_s + sp.times, ref, pose_at, self.laser_mount)
+        poses = _odom_lookup(history)(np.concatenate([[ref], scan_s + sp.times]))  # one lookup
+        odom_ref = poses[0]
+        points = deskew_at_poses(sp.points, odom_ref, poses[1:], self.laser_mount)
         with self._match_lock:
             result = self.slam.process(points, odom_ref, self.laser_mount[:2])
         with self._lock:
-            changed = not np.allclose(result.map_to_odom, self._map_to_odom, atol=1e-9)
+            # np.allclose(atol=1e-9) written out (a tenth of its cost)
+            changed = bool(np.any(np.abs(result.map_to_odom - self._map_to_odom)
+                                  > 1e-9 + 1e-5 * np.abs(self._map_to_odom)))
             self._map_to_odom = result.map_to_odom
             self._status = result.status if result.status != "initialising" else STATUS_OK
             self._last = result
@@ -137,9 +139,14 @@ def _odom_lookup(history: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     extrapolated a little beyond."""
     t = history[:, 0] * NS
     poses = history[:, 1:4]
+    yaw = np.unwrap(poses[:, 2])  # once per scan, not per lookup
 
     def pose_at(times: np.ndarray) -> np.ndarray:
-        out = interpolate(t, poses, times)
+        # se2.interpolate, with the history's yaw unwrapped above
+        out = np.empty((len(times), 3))
+        out[:, 0] = np.interp(times, t, poses[:, 0])
+        out[:, 1] = np.interp(times, t, poses[:, 1])
+        out[:, 2] = wrap(np.interp(times, t, yaw))
         late = times > t[-1]
         if late.any() and len(t) >= 2 and t[-1] > t[-2]:
             rate = (poses[-1] - poses[-2]) / (t[-1] - t[-2])

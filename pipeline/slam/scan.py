@@ -96,18 +96,30 @@ def deskew(
     if len(points) == 0:
         return points.reshape(0, 2)
     mount = np.asarray(laser_mount, dtype=float)
-    px, py = points[:, 0], points[:, 1]
-    mx, my, m_yaw = float(mount[0]), float(mount[1]), float(mount[2])
     if pose_at is None:
+        mx, my, m_yaw = (float(v) for v in mount)
         cf, sf = math.cos(m_yaw), math.sin(m_yaw)
+        px, py = points[:, 0], points[:, 1]
         return np.column_stack([mx + cf * px - sf * py, my + sf * px + cf * py])
+    poses = pose_at(np.concatenate([[ref_time], times]))
+    return deskew_at_poses(points, poses[0], poses[1:], mount)
+
+
+def deskew_at_poses(points: np.ndarray, ref_pose: np.ndarray, beam_poses: np.ndarray,
+                    laser_mount: np.ndarray) -> np.ndarray:
+    """`deskew` with the odometry already looked up: `ref_pose` (3,) at the reference time and
+    `beam_poses` (n, 3) at each point's beam time (a caller that needs the reference pose too
+    looks both up in one call)."""
+    if len(points) == 0:
+        return points.reshape(0, 2)
+    px, py = points[:, 0], points[:, 1]
+    mx, my, m_yaw = (float(v) for v in laser_mount)
     # Each beam's frame: relative(ref pose, beam pose) ∘ mount, written out (the same numbers
     # as se2.compose/relative, with one cos/sin per beam instead of three).
-    poses = pose_at(np.concatenate([[ref_time], times]))
-    x0, y0, yaw0 = poses[0]
+    x0, y0, yaw0 = (float(v) for v in ref_pose)
     c0, s0 = math.cos(yaw0), math.sin(yaw0)
-    dx, dy = poses[1:, 0] - x0, poses[1:, 1] - y0
-    turn = poses[1:, 2] - yaw0
+    dx, dy = beam_poses[:, 0] - x0, beam_poses[:, 1] - y0
+    turn = beam_poses[:, 2] - yaw0
     ct, st = np.cos(turn), np.sin(turn)
     cm, sm = math.cos(m_yaw), math.sin(m_yaw)
     cf, sf = ct * cm - st * sm, st * cm + ct * sm  # cos, sin of turn + mount yaw

@@ -230,3 +230,16 @@ def test_tracking_skips_the_search_only_when_refining_the_prediction_stays_in_it
     assert len(searches) == 1
     assert res.matched and math.hypot(*(res.pose[:2] - true[-1, :2])) < 0.01
     assert abs(math.degrees(wrap(res.pose[2] - true[-1, 2]))) < 0.3
+
+
+def test_live_odometry_lookup_equals_se2_interpolate():
+    from robot.pose import _odom_lookup
+
+    stamps = np.arange(12) * 40_000_000  # 25 Hz
+    yaw = wrap(3.0 + 0.05 * np.arange(12))  # crosses ±π
+    history = np.column_stack([stamps, 0.01 * np.arange(12), -0.02 * np.arange(12), yaw]).astype(float)
+    times = np.linspace(0.0, 0.44, 301)  # inside the history (it ends at 0.44 s)
+    expected = interpolate(stamps * 1e-9, history[:, 1:], times)
+    got = _odom_lookup(history)(times)
+    np.testing.assert_allclose(got[:, :2], expected[:, :2], atol=1e-12)
+    np.testing.assert_allclose(wrap(got[:, 2] - expected[:, 2]), 0.0, atol=1e-12)

@@ -77,7 +77,7 @@ class LikelihoodField:
         self._stride = np.array([1, self._nxp], dtype=np.int64)
         self._patch16 = ((_PAD - 1) * (self._nxp + 1)
                          + (np.arange(4)[:, None] * self._nxp + np.arange(4)[None, :]).reshape(-1))
-        self._origin = np.array([self.x0, self.y0])
+        self._uv0 = np.array([self.x0, self.y0]) / self.resolution + 0.5  # cell units of a point: p/res - uv0
         self._clamp_lo = np.array([-3.0, -3.0])
         self._clamp_hi = np.array([self.nx + 2.0, self.ny + 2.0])
         self.peak = max(1.0, float(self.values.max())) if self.values.size else 1.0
@@ -120,8 +120,8 @@ class LikelihoodField:
         """The 4×4 cell patch around each point (n, row j, column i) and the point's fraction
         (n, 2) in x and y inside the patch's second cell. Few, whole-array numpy calls: with
         ~350 points per call, the per-call overhead is the matcher's cost, not the arithmetic."""
-        uv = (points - self._origin) / self.resolution
-        uv -= 0.5
+        uv = points * (1.0 / self.resolution)
+        uv -= self._uv0
         np.maximum(uv, self._clamp_lo, out=uv)  # far outside: a patch of zeros
         np.minimum(uv, self._clamp_hi, out=uv)
         cell = np.floor(uv)
@@ -357,11 +357,11 @@ def refine(
     peak = field.peak
 
     def linearise(q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        world = transform_points(q, points)
-        val, gx, gy = field.interpolate(world)
+        c, s = math.cos(q[2]), math.sin(q[2])
+        rot = points @ np.array([[c, s], [-s, c]])  # R·p
+        val, gx, gy = field.interpolate(rot + q[:2])
         r = peak - val
         # ∂r/∂(x, y, yaw) = -∇L · [I | ∂(R·p)/∂yaw], and ∂(R·p)/∂yaw = (-(R·p)_y, (R·p)_x).
-        rot = world - q[:2]
         jac = np.empty((len(points), 3))
         np.negative(gx, out=jac[:, 0])
         np.negative(gy, out=jac[:, 1])

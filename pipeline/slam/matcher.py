@@ -399,19 +399,20 @@ def refine(
         lin = math.hypot(step[0], step[1])
         if lin > field.sigma:  # the field is only informative within a few σ
             step *= field.sigma / lin
+        if lin < 2e-4 and abs(step[2]) < 2e-4:
+            # Converged: the step is below the tolerance (0.2 mm, 0.011°), whether or not it
+            # would lower the cost (more damping only shrinks it); not worth a linearisation.
+            break
         trial = pose + step
         trial[2] = wrap(trial[2])
         t_cost, t_jac, t_r, t_val = linearise(trial)
-        small = lin < 2e-4 and abs(step[2]) < 2e-4
         if t_cost < cost:
             gain = cost - t_cost
             pose, cost, jac, r, val = trial, t_cost, t_jac, t_r, t_val
             hess = None
             mu = max(mu / 3.0, 1e-6)
-            if small or gain < 1e-4 * cost:
+            if gain < 1e-4 * cost:
                 break
-        elif small:
-            break  # even a step this small does not lower the cost: converged (more damping only shrinks it)
         else:
             mu *= 4.0
             if mu > 1e4:

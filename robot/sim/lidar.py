@@ -67,8 +67,7 @@ def cast_rays(
     k_count = len(ox)
     inc = 2.0 * math.pi / n
     cos_tab, sin_tab = _beam_table(n)
-    bounds = np.linspace(0, n, k_count + 1).round().astype(np.int64)
-    j0, j1 = bounds[:-1, None], bounds[1:, None]  # (K, 1)
+    j0, j1 = _sector_bounds(n, k_count)  # (K, 1) first and past-the-last beam of each sector
     c, s = np.cos(oyaw)[:, None], np.sin(oyaw)[:, None]
     # segment end points in each sector's laser frame (K, S)
     dx1, dy1 = segs[None, :, 0] - ox[:, None], segs[None, :, 1] - oy[:, None]
@@ -107,14 +106,22 @@ def cast_rays(
     jk, rk = j[ok], r[ok]
     np.minimum.at(ranges, jk, rk)
     if incidence is not None:  # the winner of each beam: its range equals the beam's minimum
-        win = rk == ranges[jk]
-        pw = piece[ok][win]
+        won = np.flatnonzero(ok)[rk == ranges[jk]]  # indices into the pieces
         incidence[:] = 1.0
-        incidence[jk[win]] = np.abs(denom[ok][win]) / np.hypot(exl[pw], eyl[pw])
+        incidence[j[won]] = np.abs(denom[won]) / np.hypot(exl, eyl)[piece[won]]
     return ranges
 
 
 _TABLES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_SECTORS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _sector_bounds(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 1) first beam and one past the last beam of each of k equal sectors of n beams (cached)."""
+    if (n, k) not in _SECTORS:
+        bounds = np.linspace(0, n, k + 1).round().astype(np.int64)
+        _SECTORS[(n, k)] = (bounds[:-1, None], bounds[1:, None])
+    return _SECTORS[(n, k)]
 
 
 def _beam_table(n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -215,3 +215,50 @@ def test_mixed_pixels_at_depth_edges_are_rare_and_in_between() -> None:
         off += int(np.sum(d > 0.06))
         total += len(i)
     assert 0 < off < 0.003 * total  # a few floating points near the box's silhouette, nothing more
+
+
+def _brute_force_rays(segs, one_sided, ox, oy, oyaw, beams, range_max):
+    """Every beam against every segment (ray–segment intersection, back faces of one-sided
+    edges culled), the nearest hit per beam, and |cos| of its incidence: cast_rays' definition."""
+    bounds = np.linspace(0, beams, len(ox) + 1).round().astype(int)  # K equal sectors
+    sector = np.searchsorted(bounds, np.arange(beams), side="right") - 1
+    ang = oyaw[sector] - math.pi + np.arange(beams) * (2 * math.pi / beams)
+    dx, dy = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    px, py = ox[sector][:, None], oy[sector][:, None]
+    x1, y1, x2, y2 = (segs[None, :, i] for i in range(4))
+    ex, ey = x2 - x1, y2 - y1
+    denom = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ((x1 - px) * ey - (y1 - py) * ex) / denom  # along the beam
+        u = ((x1 - px) * dy - (y1 - py) * dx) / denom  # along the segment
+    front = (ex * (py - y1) - ey * (px - x1)) < 0  # the origin right of a→b: outside a ccw polygon
+    ok = (np.abs(denom) > 1e-12) & (r > 0) & (r <= range_max) & (u >= 0) & (u <= 1)
+    ok &= ~one_sided[None, :] | front
+    r = np.where(ok, r, np.inf)
+    best = np.argmin(r, axis=1)
+    ranges = r[np.arange(beams), best]
+    cos_inc = np.abs(denom[np.arange(beams), best]) / np.hypot(ex[0, best], ey[0, best])
+    return ranges, np.where(np.isfinite(ranges), cos_inc, 1.0)
+
+
+def test_polar_ray_caster_equals_brute_force_on_random_rays() -> None:
+    world = default_world()
+    sim = SimRobot(world, Config(), SimClock())
+    segs, one_sided = sim.lidar._segs, sim.lidar._one_sided
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(6):
+        ox, oy = rng.uniform(0.5, 9.5, 8), rng.uniform(0.5, 5.5, 8)
+        oyaw = rng.uniform(-math.pi, math.pi) + np.cumsum(rng.uniform(0, 0.02, 8))
+        cos_inc = np.empty(3200)
+        got = cast_rays(segs, one_sided, ox, oy, oyaw, 3200, 30.0, cos_inc)
+        want, want_inc = _brute_force_rays(segs, one_sided, ox, oy, oyaw, 3200, 30.0)
+        # Beams that graze a segment's end point (within 1e-9 rad) may go either way: allow
+        # a handful, compare the rest to 1e-9 m.
+        hit = np.isfinite(got)
+        same = (hit == np.isfinite(want)) & (np.abs(np.where(hit, got, 0) - np.where(hit, want, 0)) < 1e-9)
+        assert (~same).sum() <= 3
+        both = same & np.isfinite(got)
+        np.testing.assert_allclose(cos_inc[both], want_inc[both], atol=1e-9)
+        checked += both.sum()
+    assert checked > 15_000

@@ -13,12 +13,18 @@ The pose estimator is the configured one (the default "auto" = the live lidar sc
 simulator); its own CPU per scan is a row of the table, and the ATE of the live pose
 (/survey/pose) against /sim/ground_truth closes the report: a speed-up must leave it unchanged.
 
-Measured (office, seed 1, `--duration 60`, CPU seconds of this process; same machine, same
-load, old and new tree back to back — see docs/slam.md, "Speed of the live matcher"):
+Measured 2026-12-18 (office, seed 1, CPU seconds of this process, old tree 798a99a and new
+back to back on the same loaded 2-core machine; details in docs/slam.md, "Speed of the live
+matcher and of `simulate`"):
 
-| 2026-12-18 | CPU s / sim s | × real time | lidar callbacks | of which estimator | ATE live |
-|---|---|---|---|---|---|
-| before (798a99a) | see docs/slam.md | | | | |
+| run | CPU s / sim s | × real time (CPU) | estimator ms/scan (share) | live ATE RMSE / max |
+|---|---|---|---|---|
+| `--duration 60`, before | 0.211 | 4.7× | 13.07 (62 %) | 0.35 / 0.90 cm |
+| `--duration 60`, after | 0.142 | 7.1× | 6.59 (46 %) | 0.35 / 0.85 cm |
+| `--duration 320`, before | 0.218 | 4.6× | 14.31 (66 %) | 0.51 / 1.48 cm |
+| `--duration 320`, after | 0.144 | 7.0× | 7.24 (50 %) | 0.67 / 1.77 cm |
+
+(The issue's target, 20×, is not reached: the rest of the run alone is ≈ 14×, see docs/slam.md.)
 """
 
 from __future__ import annotations

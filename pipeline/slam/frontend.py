@@ -53,6 +53,9 @@ class SlamParams:
     min_known_fraction: float = 0.3  # of points that land on the known map
     min_score: float = 0.35  # mean likelihood of the points on the known map
     degenerate_ratio: float = 0.1  # of the score curvature's eigenvalues (see matcher)
+    # Tracking: refine from the prediction and search only when that leaves the search's central
+    # cell (see `process`); off: always search first (offline, where the prior can be worse).
+    search_only_when_lost: bool = True
     max_correction: float = 0.3  # a match further than this from the prediction is rejected (m)
     # Pull of the odometry prediction in the refinement, per point and axis (x, y, yaw): the
     # gyro's yaw over one scan is better than a scan match's, its position after slip is not.
@@ -84,6 +87,7 @@ class SlamParams:
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
+            search_only_when_lost=False,
         )
 
 
@@ -191,7 +195,7 @@ class ScanMatchingSlam:
             # Lost after poor matches (a fast turn the prior missed, a kidnap): search wider
             # until a good match is found again.
             lin, ang, coarse = min(4 * lin, 0.6), min(4 * ang, math.radians(45.0)), max(coarse, 4)
-        else:
+        elif p.search_only_when_lost:
             # Tracking: refine from the prediction first. When that converges inside the
             # search's central cell and angle step with a good score, the correlative search
             # would have returned the prediction itself (it did on all 599 matched scans of a

@@ -243,3 +243,24 @@ def test_live_odometry_lookup_equals_se2_interpolate():
     got = _odom_lookup(history)(times)
     np.testing.assert_allclose(got[:, :2], expected[:, :2], atol=1e-12)
     np.testing.assert_allclose(wrap(got[:, 2] - expected[:, 2]), 0.0, atol=1e-12)
+
+
+def test_offline_settings_always_search(monkeypatch):
+    import pipeline.slam.frontend as frontend
+
+    calls = []
+    real_search = frontend.correlative_search
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real_search(*args, **kwargs)
+
+    monkeypatch.setattr(frontend, "correlative_search", counted)
+    assert frontend.SlamParams.offline().search_only_when_lost is False
+    slam = frontend.ScanMatchingSlam(frontend.SlamParams(search_only_when_lost=False))
+    rng = np.random.default_rng(5)
+    for x in (2.0, 2.05, 2.1):
+        pose = np.array([x, 5.0, 0.0])
+        r, a0, inc = scan_at(office_room(), pose, rng=rng)
+        slam.process(scan_points(r, a0, inc, 0.05, 16).points, pose, np.zeros(2))
+    assert len(calls) == 2  # every scan after the first (which only starts the map)

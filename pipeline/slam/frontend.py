@@ -53,6 +53,9 @@ class SlamParams:
     min_known_fraction: float = 0.3  # of points that land on the known map
     min_score: float = 0.35  # mean likelihood of the points on the known map
     degenerate_ratio: float = 0.1  # of the score curvature's eigenvalues (see matcher)
+    # Tracking: refine from the prediction and search only when that leaves the search's central
+    # cell (see `process`); off: always search first (offline, where the prior can be worse).
+    search_only_when_lost: bool = True
     max_correction: float = 0.3  # a match further than this from the prediction is rejected (m)
     # Pull of the odometry prediction in the refinement, per point and axis (x, y, yaw): the
     # gyro's yaw over one scan is better than a scan match's, its position after slip is not.
@@ -84,6 +87,7 @@ class SlamParams:
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
+            search_only_when_lost=False,
         )
 
 
@@ -186,12 +190,24 @@ class ScanMatchingSlam:
             return self._fallback(predicted, f"degraded: lidar dropout ({len(pts)} returns)", match_pts)
 
         lin, ang, coarse = p.linear_window, p.angular_window, p.coarse
+        match = None
         if self._poor_streak:
             # Lost after poor matches (a fast turn the prior missed, a kidnap): search wider
             # until a good match is found again.
             lin, ang, coarse = min(4 * lin, 0.6), min(4 * ang, math.radians(45.0)), max(coarse, 4)
-        start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse=coarse)
-        match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted, p.prior_weights)
+        elif p.search_only_when_lost:
+            # Tracking: refine from the prediction first. When that converges inside the
+            # search's central cell and angle step with a good score, the correlative search
+            # would have returned the prediction itself (it did on all 599 matched scans of a
+            # 60 s office survey) and is skipped; otherwise search and refine as usual.
+            match = refine(fld, match_pts, predicted, p.iterations, p.degenerate_ratio, predicted,
+                           p.prior_weights)
+            if not self._near_prediction(match, predicted):
+                match = None
+        if match is None:
+            start, _ = correlative_search(fld, match_pts, predicted, lin, ang, p.angular_step, coarse)
+            match = refine(fld, match_pts, start, p.iterations, p.degenerate_ratio, predicted,
+                           p.prior_weights)
         known_frac, score = self._quality(match, match_pts)
         self._poor_streak = self._poor_streak + 1 if score < p.min_score else 0
         if known_frac < p.min_known_fraction or score < p.min_score:
@@ -221,12 +237,21 @@ class ScanMatchingSlam:
         )
 
     # ------------------------------------------------------------------ internals
+    def _near_prediction(self, match: Match, predicted: np.ndarray) -> bool:
+        """The refinement from the prediction stayed in the search grid's central pose (less
+        than half a cell and half an angle step away) and explains the scan (score ≥ min_score)."""
+        p = self.params
+        d = match.pose - predicted
+        half = 0.5 * self.grid.resolution
+        return bool(abs(d[0]) < half and abs(d[1]) < half and abs(wrap(d[2])) < 0.5 * p.angular_step
+                    and match.score >= p.min_score)
+
     def _quality(self, match: Match, pts: np.ndarray) -> tuple[float, float]:
         world = transform_points(match.pose, pts)
         spec = self.grid.spec()
         ix, iy, inside = spec.index(world[:, 0], world[:, 1])
         known = np.zeros(len(pts), dtype=bool)
-        known[inside] = self.grid.known()[iy[inside], ix[inside]]
+        known[inside] = self.grid.log[iy[inside], ix[inside]] != 0.0  # grid.known() at these cells
         if not known.any():
             return 0.0, 0.0
         fld = self.field()

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from pipeline.slam.frontend import STATUS_OK, ScanMatchingSlam, ScanResult, SlamParams
+from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import deskew, scan_points
 from pipeline.slam.se2 import interpolate
 from robot.config import Config
@@ -36,12 +37,21 @@ class ScanMatchEstimator:
     Args:
         params: front-end tuning (default: live, one core at 10 Hz).
         laser_mount: base_link → laser (the RPLIDAR's place on the robot).
+        prior_map: a saved map to match against from the first scan on (a site's floor map,
+            `robot.sitelocalize`); None: the map starts empty and the first scan defines it.
     """
 
     name = "lidar"
 
-    def __init__(self, params: SlamParams | None = None, laser_mount: Pose2D | None = None) -> None:
+    def __init__(
+        self,
+        params: SlamParams | None = None,
+        laser_mount: Pose2D | None = None,
+        prior_map: OccupancyGrid | None = None,
+    ) -> None:
         self.slam = ScanMatchingSlam(params or SlamParams())
+        if prior_map is not None:
+            self.slam.grid = prior_map
         mount = laser_mount or Pose2D(0.0, 0.0, 0.0)
         self.laser_mount = np.array([mount.x, mount.y, mount.yaw])
         # (stamp - origin ns, x, y, yaw): times count from the first odometry stamp so the matcher's
@@ -110,6 +120,14 @@ class ScanMatchEstimator:
         """Current map → odom transform."""
         with self._lock:
             return _pose2d(self._map_to_odom)
+
+    def set_map_to_odom(self, map_to_odom: Pose2D) -> None:
+        """Place odom in the map (a pose found by global localization): the next scan is matched
+        from there."""
+        m2o = np.array([map_to_odom.x, map_to_odom.y, map_to_odom.yaw])
+        with self._match_lock, self._lock:
+            self.slam.map_to_odom = m2o.copy()
+            self._map_to_odom = m2o
 
     def status(self) -> str:
         """ "ok", or "degraded: <why>" for the latest scan."""

@@ -54,7 +54,7 @@ from robot.devices import (
 from robot.gridmode import GridCollector, GridPlan, GridProgress, event_data
 from robot.odometry import OdomSample, WheelImuOdometry, wrap_angle
 from robot.recorder import BagRecorder
-from robot.safety import SafetySupervisor
+from robot.safety import SafetyDecision, SafetySupervisor
 from robot.teleop import caps_from_config, clamp_gear, twist_from_teleop
 
 NS_PER_S = 1_000_000_000
@@ -220,6 +220,8 @@ class SurveySession:
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
         """The current floor's live aggregates (robot.aggregates.LiveAggregates)."""
+        self.bag_listeners: list[Callable[[Path], None]] = []
+        """Called with each bag's path once it is closed (a site registers its sessions)."""
 
     # ------------------------------------------------------------ helpers
     def _new_aggregates(self) -> LiveAggregates:
@@ -308,6 +310,8 @@ class SurveySession:
             if self._closed:
                 return ZERO_TWIST
             decision = self.supervisor.decide(state, requested, now)
+            if decision.twist != ZERO_TWIST and self.motion_hold() is not None:
+                decision = SafetyDecision(ZERO_TWIST, "hold")
             self.devices.base.send_velocity(decision.twist)
             self._record("/cmd_vel", now, lambda: rosmsg.twist(decision.twist))
         if state is not None and (state.raw_axes or state.raw_buttons):
@@ -443,6 +447,9 @@ class SurveySession:
             raise InputError(f"already recording to {self._recorder.path}")
         if self._closed:
             raise InputError("the session is closed")
+        hold = self.motion_hold()
+        if hold is not None:  # a bag labelled in an unconfirmed frame would be wrong throughout
+            raise InputError(f"not recording: {hold}")
         now = self.clock.now_ns()
         if path is None:
             base = Path(self.config.survey.bag_dir).expanduser()
@@ -518,7 +525,17 @@ class SurveySession:
             "seed": self.config.sim.seed if self.config.uses_simulator else None,
             "cell_size_m": self.config.survey.cell_size_m,
             "initial_pose": [self.initial_pose.x, self.initial_pose.y, self.initial_pose.yaw],
+            **({"site": site} if (site := self._site_info()) is not None else {}),
         }
+
+    def _site_info(self) -> dict[str, Any] | None:
+        info = getattr(self.estimator, "site_info", None)
+        return info() if info is not None else None
+
+    def motion_hold(self) -> str | None:
+        """Why the robot must stay put now (the estimator waits for the operator), or None."""
+        hold = getattr(self.estimator, "motion_hold", None)
+        return hold() if hold is not None else None
 
     def stop_recording(self) -> Path | None:
         """Close the bag cleanly (every queued message written). Returns its path, or None."""
@@ -535,6 +552,11 @@ class SurveySession:
             "info", "recording",
             f"saved {rec.path} ({counts.total_written} messages, {rec.size_bytes() / 1e6:.1f} MB)",
         )
+        for listener in list(self.bag_listeners):
+            try:
+                listener(rec.path)
+            except Exception as exc:  # the bag is saved whatever a listener does
+                self._emit("error", "recording", f"after saving {rec.path.name}: {exc}")
         return rec.path
 
     @property
@@ -649,7 +671,8 @@ class SurveySession:
 
     def _on_scan(self, scan: WifiScan) -> None:
         self._record("/wifi/scan", scan.end_ns, lambda: rosmsg.wifi_scan(scan))
-        self.aggregates.add_scan(scan, self.pose_at)
+        if self.motion_hold() is None:  # no coverage counted at a pose not confirmed yet
+            self.aggregates.add_scan(scan, self.pose_at)
         if not scan.bss:
             self._emit("warning", "scan", "WiFi scan heard no access point")
         if self._grid is not None:

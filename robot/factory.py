@@ -9,6 +9,7 @@ area, reachable floor and start pose from the simulator's world; the configured 
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -101,6 +102,31 @@ def surveyable_cells(world: Any, cell: float) -> Callable[[float, float], bool]:
     return surveyable
 
 
+def sim_odom_origin(config: Config, sim: Any) -> Pose2D | None:
+    """Where the session's odometry starts: the simulator's true start pose ([sim] odom_origin =
+    "world"), or None = (0, 0, 0) as on a real robot ("start", and every real robot)."""
+    if sim is None or config.sim.odom_origin == "start":
+        return None
+    return sim.true_pose()
+
+
+def autopilot_pose_fn(config: Config, sim: Any, session: Any) -> Callable[[], Pose2D]:
+    """The pose the simulator's autopilot steers by, in the world frame its plan is in: the
+    session's live pose, carried from the robot's start frame into the world by the true start
+    pose when odometry starts at (0, 0, 0) (odom_origin "start"; only the simulator knows it)."""
+    if sim is None or config.sim.odom_origin == "world":
+        return session.current_pose
+    s = sim.true_pose()
+    c, si = math.cos(s.yaw), math.sin(s.yaw)
+
+    def pose() -> Pose2D:
+        p = session.current_pose()
+        yaw = math.remainder(s.yaw + p.yaw, math.tau)
+        return Pose2D(s.x + c * p.x - si * p.y, s.y + si * p.x + c * p.y, yaw)
+
+    return pose
+
+
 def build_session(
     config: Config,
     clock: Clock | None = None,
@@ -124,7 +150,7 @@ def build_session(
     assert clock is not None
     session = SurveySession(
         devices, clock, config, on_event=on_event, pose_estimator=build_estimator(config),
-        initial_pose=sim.true_pose() if sim is not None else None,
+        initial_pose=sim_odom_origin(config, sim),
         survey_area=world.survey_area if world is not None else None,
         free_floor=surveyable_cells(world, config.survey.cell_size_m) if world is not None else None,
     )

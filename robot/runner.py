@@ -283,7 +283,7 @@ def headless_survey(
     and changes nothing else.
     """
     from robot.autopilot import ROBOT_RADIUS_M, Autopilot
-    from robot.factory import build_session, load_sim_world
+    from robot.factory import autopilot_pose_fn, build_session, load_sim_world
 
     out = Path(out).expanduser()
     if out.exists():
@@ -312,7 +312,8 @@ def headless_survey(
     uninstall = install_exit_stops(session)  # SIGTERM/SIGHUP: the bag is closed, the robot stopped
     try:
         session.start()
-        session.set_teleop(Autopilot(world, config, session.current_pose, scan_fn=session.latest_scan))
+        session.set_teleop(Autopilot(world, config, autopilot_pose_fn(config, sim, session),
+                                     scan_fn=session.latest_scan))
         session.start_recording(out)
         run_fast(sim, session, duration_s, on_step=step)
         stats = session.stats()

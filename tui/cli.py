@@ -40,6 +40,7 @@ VERBS: dict[str, Verb] = {
     "evaluate": Verb("evaluate", "evaluate a trained model on fingerprint CSV(s)", ("torch", "matplotlib")),
     "import": Verb("import_dataset", "public dataset (UJIIndoorLoc/SURIMI CSV) → fingerprint CSV"),
     "slam": Verb("slam", "refine a bag's trajectory by scan matching; map PGM+YAML+PNG; ATE vs ground truth"),
+    "site": Verb("site", "a building's site folder: floor maps, sessions, exports, models"),
     "heatmap": Verb("heatmap", "CSV → PNG heatmap of one AP (or the sample locations)", ("matplotlib",)),
     "demo": Verb("demo", "simulate → export → train → evaluate → report, headless", ("torch", "matplotlib")),
     "locate": Verb("locate", "estimate positions from WiFi scans with a trained model", ("torch",)),

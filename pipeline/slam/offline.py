@@ -27,7 +27,7 @@ from pipeline.slam.frontend import ScanMatchingSlam, ScanResult, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.posegraph import Node, optimise_with_loop_stats
 from pipeline.slam.scan import ScanPoints, deskew, scan_points, voxel_filter
-from pipeline.slam.se2 import compose, interpolate, relative
+from pipeline.slam.se2 import compose, interpolate, inverse, relative
 from pipeline.trajectory import NS_PER_S, Trajectory
 
 SCAN_TOPIC = "/scan"
@@ -125,6 +125,8 @@ def run_slam(
     use_odometry: bool = True,
     topic: str = SCAN_TOPIC,
     progress: Callable[[int, int], None] | None = None,
+    initial_pose: np.ndarray | None = None,
+    initial_grid: OccupancyGrid | None = None,
 ) -> OfflineResult:
     """Run SLAM over a bag's scans.
 
@@ -135,6 +137,9 @@ def run_slam(
         use_odometry: False ignores the bag's odometry (LiDAR only).
         topic: the LaserScan topic.
         progress: called with (scans done, scans total).
+        initial_pose: (3,) base_link in the map frame at the first scan (default: map = odom
+            there); a site's frame, found by global localization (`pipeline.slam.site_slam`).
+        initial_grid: a saved map to track against and extend (a site's floor map; modified).
 
     Raises:
         BagError: the bag has no LaserScan on `topic`.
@@ -164,13 +169,19 @@ def run_slam(
         # map = odom at the first scan: the simulator starts odometry at the true start pose, and a
         # foreign bag's map frame is arbitrary anyway.
         slam = ScanMatchingSlam(params)
+        if initial_grid is not None:
+            slam.grid = initial_grid
         stamps: list[int] = []
         poses: list[np.ndarray] = []
         statuses: Counter = Counter()
         nodes: list[Node] = []
         last: list[tuple[float, np.ndarray]] = []  # (time, pose) of the last two matches (no odometry)
+        if initial_pose is not None:
+            last.append((-math.inf, np.asarray(initial_pose, dtype=float)))  # no velocity yet
         for k, (stamp, _frame, sp) in enumerate(iter_scans(bag, topic, params.max_range)):
             ref = stamp / NS_PER_S + sp.duration
+            if k == 0 and initial_pose is not None and odom is not None:
+                slam.map_to_odom = compose(initial_pose, inverse(odom_lookup(odom)(np.array([ref]))[0]))
             result = _process(slam, sp, stamp / NS_PER_S, ref, odom, mount, last)
             statuses[result.status] += 1
             stamps.append(round(ref * NS_PER_S))
@@ -213,6 +224,18 @@ def run_slam(
     )
 
 
+def odom_lookup(odom: Trajectory) -> Callable[[np.ndarray], np.ndarray]:
+    """times (s, bag clock) → (n, 3) odom → base_link, interpolated."""
+    t = (odom.stamps - odom.stamps[0]) / NS_PER_S
+    base = odom.stamps[0] / NS_PER_S
+    poses = np.column_stack([odom.x, odom.y, odom.yaw])
+
+    def pose_at(times: np.ndarray) -> np.ndarray:
+        return interpolate(t, poses, np.asarray(times) - base)
+
+    return pose_at
+
+
 def _process(
     slam: ScanMatchingSlam,
     sp: ScanPoints,
@@ -223,13 +246,7 @@ def _process(
     last: list[tuple[float, np.ndarray]],
 ) -> ScanResult:
     if odom is not None:
-        t = (odom.stamps - odom.stamps[0]) / NS_PER_S
-        base = odom.stamps[0] / NS_PER_S
-        poses = np.column_stack([odom.x, odom.y, odom.yaw])
-
-        def pose_at(times: np.ndarray) -> np.ndarray:
-            return interpolate(t, poses, np.asarray(times) - base)
-
+        pose_at = odom_lookup(odom)
         points = deskew(sp.points, stamp_s + sp.times, ref_s, pose_at, mount)
         return slam.process(points, pose_at(np.array([ref_s]))[0], mount[:2])
     # LiDAR only: predict by constant velocity; the front end's "odometry" is that prediction.

@@ -23,6 +23,7 @@ import argparse
 from pipeline.errors import InputError
 from pipeline.options import DEFAULT_CELL_M, DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
 from pipeline.text import sanitize_for_terminal
+from tui.commands.site import add_site_options, check_site_options, site_export_bags
 from tui.jsonout import print_json
 from tui.options import positive_float
 
@@ -30,9 +31,11 @@ from tui.options import positive_float
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("export", help="bag(s) → fingerprint CSV (+NAME.aps.csv, NAME.survey.json)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", nargs="+",
+    p.add_argument("bag", nargs="*",
                    help="survey bag (rosbag2 directory, or a .db3/.mcap file); several: one merged dataset")
-    p.add_argument("-o", "--output", required=True, help="fingerprint CSV to write")
+    p.add_argument("-o", "--output",
+                   help="fingerprint CSV to write (required; --site: default "
+                   "SITE/floors/F/exports/floorF.csv)")
     p.add_argument("--method", choices=METHODS, default="interp", help="time alignment (default: interp)")
     p.add_argument("--pose-source", default="auto",
                    help="where poses come from: auto (default), a named source (docs/pipeline.md lists "
@@ -53,6 +56,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    "(default: a random salt, not stored)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--json", action="store_true", help="print survey.json's content as JSON")
+    add_site_options(p, slam=False)  # --site DIR --floor F: every session of the floor, one dataset
     p.set_defaults(run=run)
 
 
@@ -61,6 +65,16 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.floors import describe_floors
     if args.salt is not None and not args.hash_bssids:
         raise InputError("--salt only makes sense with --hash-bssids")
+    check_site_options(args, {"BAG": args.bag})
+    if args.site is not None:
+        args.bag, exports = site_export_bags(args.site, args.floor)
+        if args.output is None:
+            exports.mkdir(parents=True, exist_ok=True)
+            args.output = str(exports / f"floor{args.floor}.csv")
+    elif not args.bag:
+        raise InputError("give the survey BAG(s), or --site DIR --floor F")
+    if not args.output:
+        raise InputError("-o/--output NAME.csv is required")
     result = export_bags(args.bag, args.output, args.method, args.pose_source, force=args.force,
                         max_gap_s=args.max_gap, cell=args.cell, scan_time=args.scan_time,
                         hash_bssids=args.hash_bssids, salt=args.salt)

@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from pipeline.slam.offline import OfflineResult
     from pipeline.trajectory import Trajectory
 from pipeline.outputs import guard_outputs, output_path
+from tui.commands.site import add_site_options, check_site_options, run_slam_site
 from tui.jsonout import print_json
 
 
@@ -62,6 +63,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-store", action="store_true", help="do not write the trajectory sidecar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_site_options(p, slam=True)  # --site DIR --floor F: the bag into a site's frame (docs/sites.md)
     p.set_defaults(run=run)
 
 
@@ -76,6 +78,10 @@ def run(args: argparse.Namespace) -> int:
     bag_dir = Path(args.bag)
     if not bag_dir.exists():
         raise InputError(f"no such bag: {bag_dir}")
+    check_site_options(args, {"--out": args.out, "--map-out": args.map_out, "--no-store": args.no_store,
+                              "--import-tum": args.import_tum, "--import-bag": args.import_bag})
+    if args.site is not None:
+        return run_slam_site(args)
     if args.import_tum and args.import_bag:
         raise InputError("give --import-tum or --import-bag, not both")
     out_dir = (output_path(args.out, "--out") if args.out is not None

@@ -54,15 +54,21 @@ def build(config: Config, clock: Clock | None = None, world: Any = None) -> tupl
     return build_real_devices(config, clock or WallClock()), None
 
 
+def laser_mount() -> Pose2D:
+    """base_link → laser in the plane (the mount the recorder's /tf_static states)."""
+    from robot.rosmsg import STATIC_TRANSFORMS
+
+    (lx, ly, _lz), (_r, _p, lyaw) = STATIC_TRANSFORMS["laser"]
+    return Pose2D(lx, ly, lyaw)
+
+
 def build_estimator(config: Config) -> PoseEstimator | None:
     """The pose estimator [lidar] pose_estimator selects (None = odometry only)."""
     if config.lidar.pose_estimator == "odom":
         return None
     from robot.pose import make_pose_estimator
-    from robot.rosmsg import STATIC_TRANSFORMS
 
-    (lx, ly, _lz), (_r, _p, lyaw) = STATIC_TRANSFORMS["laser"]
-    return make_pose_estimator(config, laser_mount=Pose2D(lx, ly, lyaw))
+    return make_pose_estimator(config, laser_mount=laser_mount())
 
 
 @dataclass
@@ -132,10 +138,12 @@ def build_session(
     clock: Clock | None = None,
     on_event: Callable[[Any], None] | None = None,
     world: Any = None,
+    pose_estimator: PoseEstimator | None = None,
 ) -> SessionParts:
     """Devices + a SurveySession wired for them: the simulator's world gives the survey area, the
     reachable floor and the start pose; [lidar] pose_estimator selects the estimator.
-    The session is not started (call `parts.session.start()`)."""
+    The session is not started (call `parts.session.start()`). `pose_estimator` replaces the
+    configured one (a site's, `robot.sitesession`)."""
     from robot.session import SurveySession
 
     if config.uses_simulator:
@@ -149,7 +157,7 @@ def build_session(
         world = None
     assert clock is not None
     session = SurveySession(
-        devices, clock, config, on_event=on_event, pose_estimator=build_estimator(config),
+        devices, clock, config, on_event=on_event, pose_estimator=pose_estimator or build_estimator(config),
         initial_pose=sim_odom_origin(config, sim),
         survey_area=world.survey_area if world is not None else None,
         free_floor=surveyable_cells(world, config.survey.cell_size_m) if world is not None else None,

@@ -11,6 +11,7 @@ falls back on odometry for that scan and `status()` says why.
 
 from __future__ import annotations
 
+import copy
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -139,6 +140,11 @@ class ScanMatchEstimator:
         """The map so far: (spec, (ny, nx) occupancy probability, 0.5 = unknown) — a copy."""
         with self._match_lock:
             return self.slam.grid.snapshot()
+
+    def map_grid(self) -> OccupancyGrid:
+        """A copy of the whole occupancy grid (log-odds and sub-cell hits: what a site saves)."""
+        with self._match_lock:
+            return copy.deepcopy(self.slam.grid)
 
     def last_pose(self) -> Pose2D | None:
         """map → base_link at the latest scan, or None before the first."""

@@ -242,6 +242,10 @@ class SurveySession:
             with contextlib.suppress(Exception):  # a broken UI callback must not stop the robot
                 self.on_event(event)
 
+    def note(self, kind: str, text: str, level: str = "info") -> None:
+        """An event from a part wired to the session (e.g. the site registering a closed bag)."""
+        self._emit(level, kind, text)
+
     def recent_events(self) -> list[SessionEvent]:
         """The last 200 events, oldest first."""
         return list(self._recent_events)

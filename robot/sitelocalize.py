@@ -35,7 +35,6 @@ from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.prior_map import PriorMapGrid
 from pipeline.slam.scan import scan_points
 from pipeline.slam.se2 import compose, inverse, transform_points, wrap
-from robot.config import Config
 from robot.devices import LaserScanData, Pose2D
 from robot.pose import ScanMatchEstimator
 
@@ -282,14 +281,6 @@ class SitePoseEstimator(ScanMatchEstimator):
         return proposal
 
 
-def make_site_estimator(config: Config, prior: OccupancyGrid, laser_mount: Pose2D | None = None,
-                        **options: Any) -> SitePoseEstimator:
-    """The site estimator for a config (a site needs the lidar: its map is a lidar map)."""
-    if config.lidar.backend == "none":
-        raise InputError("--site needs a lidar (config [lidar] backend is 'none')")
-    if config.lidar.pose_estimator == "odom":
-        raise InputError("--site needs the lidar pose estimator (config [lidar] pose_estimator is 'odom')")
-    return SitePoseEstimator(prior, laser_mount=laser_mount, **options)
 
 
 def _array(p: Pose2D) -> np.ndarray:

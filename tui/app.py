@@ -100,6 +100,7 @@ class Backend:
         world: the simulator's world (enables the autopilot), or None.
         teleop: the operator's teleop source (keyboard/gamepad mux) the session drives with.
         tasks: the warm `tui.tasks.TaskProcess` that runs export/train, or None (spawned on demand).
+        site: the `robot.sitesession.SiteFloor` of `drive --site`, or None.
     """
 
     config: Config
@@ -114,6 +115,7 @@ class Backend:
     teleop: Any = None
     tasks: Any = None
     events: EventRelay = field(default_factory=EventRelay)
+    site: Any = None
 
 
 def build_teleop(config: Config, clock: Any, keyboard: Any) -> Any:
@@ -131,11 +133,12 @@ def build_teleop(config: Config, clock: Any, keyboard: Any) -> Any:
 
 
 def build_backend(config: Config, *, clock: Any = None, start_session: bool = True,
-                  warm_tasks: bool = True) -> Backend:
+                  warm_tasks: bool = True, site: Any = None) -> Backend:
     """Devices (sim or real), session, keyboard (+gamepad) teleop and the real-time runner.
 
     The runner is created but not started (`SurveyApp` starts it once the UI is up). With
-    `warm_tasks` the export/train process is spawned now (else on the first task).
+    `warm_tasks` the export/train process is spawned now (else on the first task). With `site`
+    (`robot.sitesession.SiteFloor`) the session localizes in the floor's map and registers its bags.
     """
     from robot.factory import build_session
     from robot.runner import RealtimeRunner
@@ -147,8 +150,11 @@ def build_backend(config: Config, *, clock: Any = None, start_session: bool = Tr
     if warm_tasks:
         task_process.start()  # imports the pipeline while the operator drives
     events = EventRelay()
-    parts = build_session(config, clock, on_event=events)
+    parts = build_session(config, clock, on_event=events,
+                          pose_estimator=site.estimator if site is not None else None)
     session, sim, world, clock = parts.session, parts.sim, parts.world, parts.clock
+    if site is not None:
+        site.listen(session)
     keyboard = KeyboardTeleop(config.teleop.key_pulse_s, event_keys={})
     teleop = build_teleop(config, clock, keyboard)
     session.set_teleop(teleop)
@@ -160,7 +166,7 @@ def build_backend(config: Config, *, clock: Any = None, start_session: bool = Tr
     keyboard.on_input = runner.wake  # a key that changes the command is sent at once, not next period
     return Backend(config, session, clock, sim=sim, keyboard=keyboard, runner=runner,
                    occupancy=occupancy, bounds=bounds, world=world, teleop=teleop, tasks=task_process,
-                   events=events)
+                   events=events, site=site)
 
 
 class SurveyApp(App[None]):

@@ -144,6 +144,9 @@ class MapScene:
         pose: robot (x, y, yaw) or None.
         grid_points: ground-truth grid points (x, y, done).
         area: cells of `grid` that belong to the surveyed floor (ny, nx bool) or None = all.
+        earlier_counts: the floor's earlier sessions' samples per cell (a site), or None.
+        earlier_heat: their mean RSSI of the selected AP per cell (NaN = not heard), or None.
+        earlier_samples: their scan positions (n, 2).
     """
 
     bounds: tuple[float, float, float, float]
@@ -158,6 +161,9 @@ class MapScene:
     pose: tuple[float, float, float] | None = None
     grid_points: Sequence[tuple[float, float, bool]] = ()
     area: np.ndarray | None = None
+    earlier_counts: np.ndarray | None = None
+    earlier_heat: np.ndarray | None = None
+    earlier_samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -251,7 +257,8 @@ def _cell_label_mask(spec: GridSpec, view: View) -> np.ndarray:
 
 
 # Foreground kinds (index into _FG) and fixed styles.
-_FG_NONE, _FG_WALL, _FG_DIM, _FG_COUNT, _FG_DOT, _FG_TRAIL, _FG_ROBOT, _FG_GRID, _FG_GRID_DONE = range(9)
+(_FG_NONE, _FG_WALL, _FG_DIM, _FG_COUNT, _FG_DOT, _FG_TRAIL, _FG_ROBOT, _FG_GRID, _FG_GRID_DONE, _FG_EARLIER,
+ _FG_SHADE) = range(11)
 _FG_STYLES: dict[int, Style] = {
     _FG_NONE: Style(),
     _FG_WALL: Style(color=Color.from_rgb(150, 150, 150)),
@@ -262,12 +269,19 @@ _FG_STYLES: dict[int, Style] = {
     _FG_ROBOT: Style(color="bright_red", bold=True),
     _FG_GRID: Style(color="bright_magenta", bold=True),
     _FG_GRID_DONE: Style(color="bright_green", bold=True),
+    _FG_EARLIER: Style(color="bright_cyan"),  # earlier sessions' samples and counts
+    _FG_SHADE: Style(color="black"),  # "░" over a heat colour: the value is an earlier session's
 }
+EARLIER_GLYPH = "░"  # heatmap cells known only from the floor's earlier sessions
+EARLIER_DOT = "∘"  # samples layer: an earlier session's scan
 # Coverage background colours: still needs samples (stands out) → enough samples.
 _COVER_NEED = Color.from_rgb(230, 120, 20)
 _COVER_NEED_16 = Color.parse("red")
 _COVER_DONE = (Color.from_rgb(20, 90, 40), Color.from_rgb(30, 125, 55), Color.from_rgb(45, 165, 75))
 _COVER_DONE_16 = (Color.parse("green"), Color.parse("green"), Color.parse("bright_green"))
+# Coverage by the floor's earlier sessions only (a site): blue, a need / done shade.
+_COVER_EARLIER = (Color.from_rgb(40, 70, 130), Color.from_rgb(30, 50, 95))
+_COVER_EARLIER_16 = (Color.parse("blue"), Color.parse("blue"))
 
 
 class MapRenderer:
@@ -287,15 +301,18 @@ class MapRenderer:
         heat = heat_colors(self.depth)
         need = _COVER_NEED_16 if self.depth == "16" else _COVER_NEED
         done = _COVER_DONE_16 if self.depth == "16" else _COVER_DONE
+        earlier = _COVER_EARLIER_16 if self.depth == "16" else _COVER_EARLIER
         if self.depth == "256":
             need = need.downgrade(ColorSystem.EIGHT_BIT)
             done = tuple(c.downgrade(ColorSystem.EIGHT_BIT) for c in done)
-        # bg index 0 = none, 1..len(heat) = heat levels, then coverage colours.
-        self._bg = [None, *heat, need, *done]
+            earlier = tuple(c.downgrade(ColorSystem.EIGHT_BIT) for c in earlier)
+        # bg index 0 = none, 1..len(heat) = heat levels, then coverage colours, then earlier ones.
+        self._bg = [None, *heat, need, *done, *earlier]
         self._heat_base = 1
         self._heat_n = len(heat)
         self._need_bg = 1 + len(heat)
         self._done_bg = self._need_bg + 1
+        self._earlier_bg = self._done_bg + len(done)
         self._styles.clear()
 
     def _style(self, bg: int, fg: int) -> Style:
@@ -342,6 +359,8 @@ class MapRenderer:
             glyph[top & ~bottom], glyph[bottom & ~top], glyph[full] = "▀", "▄", "█"
             fg[top | bottom] = _FG_WALL
             bg[full] = 0
+        if layer == "samples" and len(scene.earlier_samples):
+            self._paint_points(view, scene.earlier_samples, EARLIER_DOT, _FG_EARLIER, glyph, fg)
         if layer == "samples" and len(scene.samples):
             self._paint_points(view, scene.samples, "•", _FG_DOT, glyph, fg)
         if len(scene.trail):
@@ -369,11 +388,16 @@ class MapRenderer:
         floor = on.copy()
         if scene.area is not None:
             floor &= scene.area[iyc, ixc]
-        if layer == "heatmap" and scene.heat is not None:
-            vmin, vmax = scene.heat_range or heat_range(scene.heat)
-            lv = heat_level(scene.heat, vmin, vmax, self._heat_n)[iyc, ixc]
+        if layer == "heatmap" and (scene.heat is not None or scene.earlier_heat is not None):
+            heat = scene.heat if scene.heat is not None else np.full(scene.earlier_heat.shape, np.nan)
+            earlier = scene.earlier_heat
+            both = heat if earlier is None else np.where(np.isnan(heat), earlier, heat)
+            vmin, vmax = scene.heat_range or heat_range(both)
+            lv = heat_level(both, vmin, vmax, self._heat_n)[iyc, ixc]
             has = floor & (lv >= 0)
             bg[has] = self._heat_base + lv[has]
+            old = has & np.isnan(heat[iyc, ixc])  # only an earlier session heard it there
+            glyph[old], fg[old] = EARLIER_GLYPH, _FG_SHADE
             dim = floor & ~has
             glyph[dim], fg[dim] = "·", _FG_DIM
             return
@@ -389,6 +413,15 @@ class MapRenderer:
             glyph[digit] = _DIGITS[np.clip(counts[digit], 0, 9)]
             shade = np.clip(counts // max(1, scene.target) - 1, 0, 2)
             bg[done] = self._done_bg + shade[done]
+            if scene.earlier_counts is not None:  # cells only the floor's earlier sessions sampled
+                before = scene.earlier_counts[iyc, ixc]
+                old = empty & (before > 0)
+                enough = before >= scene.target
+                bg[old] = self._earlier_bg + enough[old]
+                fg[old] = _FG_EARLIER
+                label = old & ~enough & (self._labels if self._labels is not None else old)
+                glyph[old] = " "
+                glyph[label] = _DIGITS[np.clip(before[label], 0, 9)]
         else:  # samples: floor only, dots painted afterwards
             glyph[floor], fg[floor] = "·", _FG_DIM
 

@@ -38,6 +38,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--colors", choices=COLOR_CHOICES, default="auto",
                    help="colour depth of the map (default: what the terminal reports)")
     add_floor_options(p)
+    p.add_argument("--site", metavar="DIR",
+                   help="a site folder (docs/sites.md): localize in the floor's saved map at start "
+                        "(confirm or nudge the pose), track in the site frame, register each bag "
+                        "with the floor; needs --floor")
     p.set_defaults(run=run)
 
 
@@ -87,12 +91,18 @@ def run(args: argparse.Namespace) -> int:
     from tui.app import AppOptions, build_backend, make_app
 
     config = config_for(args)
+    site = None
+    if getattr(args, "site", None) is not None:  # a bad site is one line before any terminal check
+        from robot.factory import laser_mount
+        from robot.sitesession import open_site_floor
+
+        site = open_site_floor(args.site, config.survey.floor, config, laser_mount())
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         raise InputError("the TUI needs a terminal (for a headless survey use `wifi-survey simulate`)")
     # The simulated clock starts at today's date, so bags are named and stamped when they were made
     # (the epoch default keeps seeded `simulate` runs byte-identical; a live session is not seeded).
     clock = SimClock(start_ns=time.time_ns()) if config.uses_simulator else None
-    backend = build_backend(config, clock=clock)
+    backend = build_backend(config, clock=clock, site=site)
     uninstall = install_exit_stops(backend.session)
     options = AppOptions(train_epochs=args.epochs, color_depth=None if args.colors == "auto" else args.colors)
     app = make_app(backend=backend, options=options)

@@ -22,6 +22,7 @@ from textual.screen import ModalScreen
 from textual.widgets import Static
 
 from pipeline.errors import InputError
+from robot.devices import Pose2D
 from robot.sitelocalize import NUDGE_M, NUDGE_RAD
 
 # key → (dx, dy) in nudge steps, map frame
@@ -71,6 +72,10 @@ class SitePoseScreen(ModalScreen[Any]):
         self.set_interval(1.0 / self.refresh_hz, self._poll)
 
     def _poll(self) -> None:
+        if self.estimator.phase == "tracking":  # confirmed without the dialog (auto_confirm)
+            info = self.estimator.site_info() or {}
+            self.dismiss(Pose2D(*info["pose"]) if "pose" in info else None)
+            return
         state = (self.estimator.phase, self.estimator.proposal())
         if state != self._shown:
             self._shown = state

@@ -79,6 +79,7 @@ class SurveyScreen(Screen[None]):
         Binding("a", "autopilot", "Autopilot", id="autopilot", show=False),
         Binding("enter", "grid_point", "Take pt", id="grid_point"),
         Binding("w", "results", "Results", id="results", show=False),
+        Binding("h", "earlier", "Earlier sessions", id="earlier", show=False),  # a site's floor
         Binding("question_mark", "help", "Help", key_display="?", id="help"),
         Binding("k,K", "halt", "stop driving", show=False),
         Binding("q,plus,equals_sign", "gear(1)", "gear up", show=False),
@@ -120,6 +121,9 @@ class SurveyScreen(Screen[None]):
         self._map_signature: tuple = ()
         self._lidar_occ: Occupancy | None = None
         self._lidar_occ_ns = 0
+        self.history: Any = None  # a site floor's earlier sessions (pipeline.sitelayers.FloorHistory)
+        self.show_earlier = True
+        self._earlier_cache: tuple[Any, np.ndarray] | None = None  # (grid spec, counts)
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
@@ -140,8 +144,49 @@ class SurveyScreen(Screen[None]):
         self.query_one("#status").border_title = "status"
         self.query_one("#aps").border_title = "access points  [ ] select  s sort"
         self.query_one("#log").border_title = "log"
+        self._open_site()
         self.refresh_view()
         self.set_interval(1.0 / self.app.options.refresh_hz, self.refresh_view)
+
+    # ------------------------------------------------------------------ a site (drive --site)
+    def _open_site(self) -> None:
+        """Load the floor's earlier sessions; ask the operator to confirm the pose in its map."""
+        site = self.backend.site
+        if site is None:
+            return
+        self.history = site.history()
+        for line in site.notes:
+            self.note(line, "warning")
+        names = self.history.names if self.history else ()
+        where = f"site {site.site.name!r}, floor {site.floor}"
+        self.note(f"{where}: {len(names)} earlier session(s) on the map (h hides them)" if names else
+                  f"{where}: no earlier session on this floor yet")
+        self._update_title()
+        estimator = site.estimator
+        if estimator is None:
+            self.note("the floor has no map yet: this session's map and frame become the site's")
+            return
+        from tui.screens.site_pose import SitePoseScreen
+
+        hz = self.app.options.refresh_hz
+        dialog = SitePoseScreen(estimator, on_change=self.refresh_view, refresh_hz=hz)
+        self.app.push_screen(dialog, self._site_pose_confirmed)
+
+    def _site_pose_confirmed(self, pose: Any) -> None:
+        if pose is not None:
+            self.note(f"pose confirmed in the site map: ({pose.x:.2f}, {pose.y:.2f}, "
+                      f"{math.degrees(pose.yaw):.0f}°); tracking, the robot may drive")
+        self._lidar_occ_ns = 0
+        self.refresh_view()
+
+    def action_earlier(self) -> None:
+        """Show / hide the floor's earlier sessions on the map (a site)."""
+        if not self.history:
+            self.note("no earlier sessions to show (drive --site DIR --floor F with registered sessions)")
+            return
+        self.show_earlier = not self.show_earlier
+        self._update_title()
+        self.refresh_view()
 
     @property
     def backend(self) -> Any:
@@ -189,7 +234,7 @@ class SurveyScreen(Screen[None]):
         signature = (
             map_panel.map_layer, table.selected, stats.scans_total, len(self.trail), map_panel.size,
             (round(pose.x, 2), round(pose.y, 2), round(pose.yaw, 2)) if pose is not None else None,
-            tuple(self.grid_points) if self.grid_mode else (), self._lidar_occ_ns,
+            tuple(self.grid_points) if self.grid_mode else (), self._lidar_occ_ns, self.show_earlier,
         )
         if signature != self._map_signature:  # redraw the map only when something on it changed
             self._map_signature = signature
@@ -209,8 +254,12 @@ class SurveyScreen(Screen[None]):
             target = self.backend.config.survey.samples_per_cell
             content = (f"[black on rgb(230,120,20)] n [/] < {target} scans/cell  "
                        f"[on rgb(30,125,55)]   [/] ≥ {target}  [rgb(100,100,100)]·[/] none")
+            if scene.earlier_counts is not None:
+                content += "  [bright_cyan on rgb(40,70,130)] n [/] earlier sessions"
         else:
             content = "[bold]•[/] scan   [bright_yellow]·[/] trail   [bold bright_red]→[/] robot"
+            if len(scene.earlier_samples):
+                content += "   [bright_cyan]∘[/] earlier sessions"
         legend.update(content)
 
     def build_scene(self, stats: Any, bssid: str | None) -> MapScene:
@@ -227,13 +276,25 @@ class SurveyScreen(Screen[None]):
         occupancy = self._lidar_map() or self._plan_map()
         bounds = self.view_bounds(stats, spec)
         pose = stats.pose
+        earlier = self.history if self.history and self.show_earlier else None
+        if earlier is not None and heat is not None:
+            hr = heat_range(np.where(np.isnan(heat), earlier.heatmap(spec, bssid), heat))
         return MapScene(
             bounds=bounds, occupancy=occupancy, grid=spec, counts=counts,
             target=self.backend.config.survey.samples_per_cell, heat=heat, heat_range=hr,
             samples=samples, trail=np.array(self.trail, dtype=float).reshape(-1, 2),
             pose=(pose.x, pose.y, pose.yaw) if pose is not None else None,
             grid_points=self.grid_points if self.grid_mode else (), area=area,
+            earlier_counts=self._earlier_counts(spec) if earlier is not None else None,
+            earlier_heat=earlier.heatmap(spec, bssid) if earlier is not None and heat is not None else None,
+            earlier_samples=earlier.samples() if earlier is not None else np.zeros((0, 2)),
         )
+
+    def _earlier_counts(self, spec: Any) -> np.ndarray:
+        """The earlier sessions' samples per cell of `spec` (computed once per grid)."""
+        if self._earlier_cache is None or self._earlier_cache[0] != spec:
+            self._earlier_cache = (spec, self.history.counts(spec))
+        return self._earlier_cache[1]
 
     def _plan_map(self) -> Occupancy | None:
         occ = self.backend.occupancy
@@ -339,7 +400,12 @@ class SurveyScreen(Screen[None]):
                 self.last_bag = Path(path)
                 self.has_bag = True
         else:
-            self.session.start_recording()
+            from pipeline.errors import InputError
+
+            try:
+                self.session.start_recording()
+            except InputError as exc:  # e.g. a site pose not confirmed yet: say why, keep driving
+                self.note(str(exc), "warning")
         self.recording = self.session.recording
         self.refresh_view()
 
@@ -377,8 +443,12 @@ class SurveyScreen(Screen[None]):
     def _update_title(self) -> None:
         layer = self.query_one(MapPanel).map_layer
         bssid = self.query_one(APTable).selected
+        earlier = ""
+        if self.history:
+            n = len(self.history.names)
+            earlier = f" · {n} earlier (h)" if self.show_earlier else " · earlier hidden (h)"
         self.query_one("#map-box").border_title = f"map · {layer}" + (f" · {bssid}" if layer == "heatmap"
-                                                                        and bssid else "")
+                                                                        and bssid else "") + earlier
 
     def action_sort(self) -> None:
         key = self.query_one(APTable).cycle_sort()

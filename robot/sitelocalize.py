@@ -118,6 +118,7 @@ class SitePoseEstimator(ScanMatchEstimator):
         self._publish = False  # a new map→odom for the session at the next scan
         self._confirmed: dict[str, Any] | None = None
         self._thread: threading.Thread | None = None
+        self._proposal_odom = np.zeros(3)  # odom at the scan the proposal was found on
 
     # ------------------------------------------------------------------ PoseEstimator
     def update_odom(self, stamp_ns: int, odom_pose: Pose2D) -> None:
@@ -258,7 +259,12 @@ class SitePoseEstimator(ScanMatchEstimator):
         self._thread.start()
 
     def _search(self, points: np.ndarray, odom: np.ndarray) -> None:
-        proposal = proposal_from(self.matcher.match(points))
+        try:
+            proposal = proposal_from(self.matcher.match(points))
+        except Exception as exc:  # the operator places the robot by hand (nudges from the origin)
+            origin = Pose2D(0.0, 0.0, 0.0)
+            proposal = SiteProposal(origin, "not found", f"not found: the search failed ({exc!r})",
+                                    (origin,), 0, 0.0)
         with self._site_lock:
             self._proposal_odom = odom.copy()
             self._set_proposal(proposal)

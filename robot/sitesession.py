@@ -11,6 +11,7 @@ takes, and the floor map is extended with the cells this session saw that the ma
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,7 +123,10 @@ def open_site_floor(site_dir: str | Path, floor: int | None, config: Config,
                          "a lidar map")
     site = sitemod.open_site(site_dir)
     fp = site.floor_paths(floor)
-    grid = sitemod.load_floor_grid(site, fp.floor)
+    try:
+        grid = sitemod.load_floor_grid(site, fp.floor)
+    except (zipfile.BadZipFile, EOFError) as exc:  # a damaged npz is no zip at all
+        raise InputError(f"{fp.map_npz}: cannot read the floor map (not a whole .npz: {exc})") from None
     if grid is None and fp.map_yaml.is_file():
         grid = grid_from_pixels(*read_map(fp.map_yaml))
     if grid is None:

@@ -34,6 +34,11 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("[ ]", "previous / next AP (its heatmap);  s  sort the AP table"),
         ("g", "ground-truth grid mode;  enter  take the grid point here"),
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),
+        ("h", "drive --site: show / hide the floor's earlier sessions on the map"),
+    )),
+    ("Site pose (drive --site, at start)", (
+        ("← ↑ ↓ →  [ ]", "move the proposed pose 0.1 m on the map / turn it 5° left, right"),
+        ("tab  l  enter", "the search's other answer · search again · confirm (then the robot may drive)"),
     )),
     ("Model", (
         ("e", "export: align the last bag → fingerprint CSV"),

@@ -116,6 +116,7 @@ class SitePoseEstimator(ScanMatchEstimator):
         self._latest: tuple[np.ndarray, np.ndarray] | None = None  # (points in base_link, odom pose)
         self._odom_now: np.ndarray | None = None
         self._publish = False  # a new map→odom for the session at the next scan
+        self._settling = False  # the session has the confirmed map→odom; its pose follows at the next odom
         self._confirmed: dict[str, Any] | None = None
         self._thread: threading.Thread | None = None
         self._proposal_odom = np.zeros(3)  # odom at the scan the proposal was found on
@@ -125,12 +126,14 @@ class SitePoseEstimator(ScanMatchEstimator):
         super().update_odom(stamp_ns, odom_pose)
         with self._site_lock:
             self._odom_now = np.array([odom_pose.x, odom_pose.y, odom_pose.yaw])
+            self._settling = False
 
     def update_scan(self, scan: LaserScanData) -> Pose2D | None:
         if self.phase == TRACKING:
             changed = super().update_scan(scan)
             with self._site_lock:
                 publish, self._publish = self._publish, False
+                self._settling = self._settling or publish
             return changed if changed is not None or not publish else self.map_to_odom()
         with self._site_lock:
             odom = self._odom_now
@@ -167,8 +170,13 @@ class SitePoseEstimator(ScanMatchEstimator):
             return self._phase
 
     def motion_hold(self) -> str | None:
-        """Why the robot must not move now (None once the pose is confirmed)."""
-        return None if self.phase == TRACKING else "the pose in the site map is not confirmed yet"
+        """Why the robot must not move now (None once the pose is confirmed and the session's pose
+        is in the site frame: the confirmed map→odom reaches it at the next scan, its pose at the
+        odometry after that)."""
+        with self._site_lock:
+            if self._phase == TRACKING and not self._publish and not self._settling:
+                return None
+            return "the pose in the site map is not confirmed yet"
 
     def proposal(self) -> SiteProposal | None:
         """The pose offered to the operator (None before the first search has answered)."""

@@ -52,3 +52,32 @@ def office_map(world, seed: int = 5, resolution: float = 0.05) -> OccupancyGrid:
         origin = transform_points(pose, MOUNT[None, :2])[0]
         grid.insert(origin, transform_points(pose, scan_points_at(world, pose, rng)))
     return grid
+
+
+def site_session(world, prior: OccupancyGrid, start, seed: int = 2, **options):
+    """A simulated robot standing at `start` (a Pose2D in the world = site frame) whose odometry
+    starts at (0, 0, 0) like a real one's, in a started session with the `SitePoseEstimator` on
+    `prior` (search inline), driven by a `ManualTeleop` in the middle gear
+    → (sim, session, estimator, teleop)."""
+    import dataclasses
+
+    from robot.clock import SimClock
+    from robot.config import Config, replace_section
+    from robot.devices import Pose2D
+    from robot.session import SurveySession
+    from robot.sim import SimRobot
+    from robot.sitelocalize import SitePoseEstimator
+    from tests.robot._session_fakes import ManualTeleop
+
+    config = replace_section(replace_section(Config(), "sim", seed=seed), "lidar", pose_estimator="lidar")
+    clock = SimClock()
+    sim = SimRobot(dataclasses.replace(world, start_pose=start), config, clock)
+    est = SitePoseEstimator(prior, laser_mount=Pose2D(LASER_MOUNT[0], LASER_MOUNT[1], 0.0),
+                            background=False, **options)
+    session = SurveySession(sim.devices(), clock, config, pose_estimator=est,
+                            initial_pose=Pose2D(0.0, 0.0, 0.0), survey_area=world.survey_area)
+    teleop = ManualTeleop()
+    session.set_teleop(teleop)
+    session.set_gear(1)
+    session.start()
+    return sim, session, est, teleop

@@ -3,7 +3,6 @@ nudge, motion held until then, tracking in the site frame, the map extended only
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -14,16 +13,11 @@ from pipeline.slam.mapio import read_map, write_map
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.prior_map import PriorMapGrid, grid_from_pixels
 from pipeline.slam.se2 import wrap
-from robot.clock import SimClock
-from robot.config import Config, replace_section
 from robot.devices import ZERO_TWIST, Pose2D
 from robot.runner import run_fast
-from robot.session import SurveySession
-from robot.sim import SimRobot, default_world
-from robot.sim.lidar import LASER_MOUNT
-from robot.sitelocalize import NUDGE_M, PROPOSED, TRACKING, SitePoseEstimator
-from tests.robot._session_fakes import ManualTeleop
-from tests.robot._site_fixtures import office_map
+from robot.sim import default_world
+from robot.sitelocalize import NUDGE_M, PROPOSED, TRACKING
+from tests.robot._site_fixtures import office_map, site_session
 
 S = 1_000_000_000
 START = Pose2D(6.3, 2.2, 2.4)  # far from the map's origin (the world frame's), turned 137°
@@ -40,19 +34,7 @@ def prior(world) -> OccupancyGrid:
 
 
 def _session(world, prior, start: Pose2D = START, seed: int = 2, **options):
-    """A simulated robot standing at `start` whose odometry starts at (0, 0, 0), like a real one."""
-    config = replace_section(replace_section(Config(), "sim", seed=seed), "lidar", pose_estimator="lidar")
-    clock = SimClock()
-    sim = SimRobot(dataclasses.replace(world, start_pose=start), config, clock)
-    est = SitePoseEstimator(prior, laser_mount=Pose2D(LASER_MOUNT[0], LASER_MOUNT[1], 0.0),
-                            background=False, **options)
-    session = SurveySession(sim.devices(), clock, config, pose_estimator=est,
-                            initial_pose=Pose2D(0.0, 0.0, 0.0), survey_area=world.survey_area)
-    teleop = ManualTeleop()
-    session.set_teleop(teleop)
-    session.set_gear(1)
-    session.start()
-    return sim, session, est, teleop
+    return site_session(world, prior, start, seed, **options)
 
 
 def _err(pose: Pose2D, truth: Pose2D) -> tuple[float, float]:
@@ -89,7 +71,11 @@ def test_start_away_from_the_origin_localizes_holds_then_tracks_in_the_site_fram
             session.start_recording()
         # Confirmed: tracking against the saved map while the robot drives and turns.
         est.confirm()
-        assert est.phase == TRACKING and session.motion_hold() is None
+        assert est.phase == TRACKING and session.motion_hold() is not None  # until the session has it
+        run_fast(sim, session, 0.1)  # the next scan hands the confirmed map→odom to the session
+        assert session.motion_hold() is None
+        d, a = _err(session.current_pose(), sim.true_pose())
+        assert d < 0.03 and a < 0.5
         sent.clear()
         worst = (0.0, 0.0)
         for k in range(40):

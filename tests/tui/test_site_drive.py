@@ -3,6 +3,7 @@ no motion before), the bag registered with the site at the end, earlier sessions
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -86,7 +87,7 @@ async def test_site_pose_dialog_nudges_confirms_and_holds_the_robot_until_then(t
         p0 = est.proposal()
         truth = backend.sim.true_pose()
         assert p0.kind == "ok" and math.hypot(p0.pose.x - truth.x, p0.pose.y - truth.y) < 0.05
-        assert f"x = [b]{p0.pose.x:.2f}[/] m" in dialog.text() and "ok" in dialog.text()
+        assert f"x = [b]{p0.pose.x:.2f}[/] m" in dialog.text() and "[b green]ok[/]: (" in dialog.text()
         # Nudges: each arrow moves the pose by the stated step in the map frame, [ turns it left.
         for key in ("up", "up", "right", "left_square_bracket"):
             await pilot.press(key)
@@ -170,6 +171,25 @@ def test_closed_bag_is_registered_in_the_site_frame_and_extends_the_map(site_wit
     assert any("registered with site" in e.text for e in parts.session.recent_events())
     grid = sitemod.load_floor_grid(opened, 0)
     assert grid is not None and int(grid.known().sum()) >= known_before
+
+
+def test_live_session_exports_from_the_site(site_with_session, capsys) -> None:
+    """`export --site` takes the live session as registered: its rows in the site frame."""
+    from pipeline.fingerprints import read_csv
+    from tui.cli import main
+
+    root = site_with_session[0]
+    assert main(["export", "--site", str(root), "--floor", "0"]) == 0
+    csv = root / "floors" / "0" / "exports" / "floor0.csv"
+    table = read_csv(csv)
+    traj = sitemod.open_site(root).session(0, "run1").trajectory()
+    assert len(table) >= 1
+    # every label lies on the session's site-frame path (not near the odometry's origin) ...
+    d = np.hypot(table.xy[:, None, 0] - traj.x[None, :], table.xy[:, None, 1] - traj.y[None, :]).min(axis=1)
+    assert d.max() < 0.05
+    # ... and on the simulator's truth, which is the site frame here
+    survey = json.loads(csv.with_name("floor0.survey.json").read_text())
+    assert survey["ground_truth"]["err_mean_m"] < 0.02, survey["ground_truth"]
 
 
 async def test_earlier_sessions_drawn_on_the_map_and_toggled(site_with_session, tmp_path) -> None:

@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable
 from typing import Any, ClassVar
 
+from rich.markup import escape
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Vertical
@@ -95,14 +96,14 @@ class SitePoseScreen(ModalScreen[Any]):
         else:
             colour = {"ok": "green", "ambiguous": "yellow"}.get(p.kind, "red")
             lines = [
-                f"[b {colour}]{p.kind}[/]: {p.text}",
+                f"[b {colour}]{p.kind}[/]: {escape(p.text.partition(': ')[2] or p.text)}",
                 f"proposed  x = [b]{p.pose.x:.2f}[/] m  y = [b]{p.pose.y:.2f}[/] m  "
                 f"θ = [b]{math.degrees(p.pose.yaw):.0f}°[/]" + (f"  ({p.nudges} nudges)" if p.nudges else ""),
                 f"answer {p.choice + 1} of {len(p.candidates)}, score {p.score:.2f}; "
                 "the map shows the robot there",
             ]
         if self.message:
-            lines.append(f"[b red]{self.message}[/]")
+            lines.append(f"[b red]{escape(self.message)}[/]")
         lines += [
             f"[b reverse] ←↑↓→ [/] move {NUDGE_M:.2f} m  "
             f"[b reverse] [ ] [/] turn {math.degrees(NUDGE_RAD):.0f}°  [b reverse] tab [/] other answer",

@@ -16,7 +16,8 @@ floor's map, with a start-up phase in front of it:
    pose (so a rough nudge is enough), sets map→odom, and from then on every scan is tracked
    against the saved map, which grows only into cells it did not know (`PriorMapGrid`).
 
-With `auto_confirm` (headless runs) an unambiguous answer is confirmed without asking.
+With `auto_confirm` (headless runs) an unambiguous answer scoring at least `CONFIDENT_SCORE` is
+confirmed without asking.
 """
 
 from __future__ import annotations
@@ -43,6 +44,10 @@ NUDGE_RAD = math.radians(5.0)  # ... one [ / ] turns it this much
 CONFIRM_WINDOW_M = 0.3  # confirm() searches this far around the operator's pose (a square) ...
 CONFIRM_WINDOW_RAD = math.radians(10.0)  # ... and headings within this
 MIN_SCAN_POINTS = 40
+# A scan of the mapped scene scores ~0.9 at its true pose (0.93-0.98 in the simulator); a wrong
+# "ok" answer was seen at 0.68 (a start whose cells the map had never seen free, so the true pose
+# was no candidate). Auto-confirmation needs this much; the dialog warns below it.
+CONFIDENT_SCORE = 0.8
 
 WAITING, LOCALIZING, PROPOSED, TRACKING = "waiting", "localizing", "proposed", "tracking"
 
@@ -88,7 +93,7 @@ class SitePoseEstimator(ScanMatchEstimator):
         params: front-end tuning (default: live).
         laser_mount: base_link → laser.
         global_params: tuning of the global search.
-        auto_confirm: confirm an unambiguous answer without the operator (headless runs).
+        auto_confirm: confirm an unambiguous, confident answer without the operator (headless runs).
         background: run the global search in a thread (False: inline, deterministic for tests).
     """
 
@@ -277,7 +282,7 @@ class SitePoseEstimator(ScanMatchEstimator):
             self._proposal_odom = odom.copy()
             self._set_proposal(proposal)
             self._phase = PROPOSED
-        if self.auto_confirm and proposal.kind == "ok":
+        if self.auto_confirm and proposal.kind == "ok" and proposal.score >= CONFIDENT_SCORE:
             self.confirm()
 
     def _require_proposal(self) -> SiteProposal:

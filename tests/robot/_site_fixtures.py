@@ -30,7 +30,7 @@ def scan_points_at(world, pose: np.ndarray, rng: np.random.Generator) -> np.ndar
     return transform_points(MOUNT, sp.points)
 
 
-def mapping_poses(world, spacing: float = 1.5) -> np.ndarray:
+def mapping_poses(world, spacing: float = 1.0) -> np.ndarray:
     """A lattice of free poses over the survey area (the robot's radius clear of furniture)."""
     from robot.autopilot import ROBOT_RADIUS_M
 

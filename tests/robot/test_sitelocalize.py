@@ -165,3 +165,22 @@ def test_grid_from_pixels_round_trips_a_map_server_map(tmp_path, prior) -> None:
     assert (grid.nx, grid.ny) == (spec.nx, spec.ny)
     assert (grid.x0, grid.y0) == pytest.approx((spec.x0, spec.y0), abs=1e-6)  # the YAML's 6 decimals
     assert np.array_equal(grid.occupied(), prob >= 0.65)
+
+
+@pytest.mark.parametrize(("score", "phase"), [(0.68, PROPOSED), (0.93, TRACKING)])
+def test_auto_confirm_only_takes_a_confident_answer(world, prior, score, phase) -> None:
+    """An "ok" at a low score was a wrong answer once (3.7 m off): it waits for the operator."""
+    from pipeline.slam.global_match import Localization
+
+    sim, session, est, _ = _session(world, prior, seed=8, auto_confirm=True)
+    truth = sim.true_pose()
+    answer = Localization(np.array([truth.x, truth.y, truth.yaw]), score, 0.0, None, True, False,
+                          f"ok: score {score}", False, 1, 1, 0.0)
+    est.matcher.match = lambda points, **window: answer  # the search's answer, and the confirm's
+    try:
+        run_fast(sim, session, 0.3)
+        assert est.phase == phase and est.proposal().score == score
+        if phase == PROPOSED:
+            assert session.motion_hold() is not None
+    finally:
+        session.close()

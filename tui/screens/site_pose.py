@@ -24,7 +24,7 @@ from textual.widgets import Static
 
 from pipeline.errors import InputError
 from robot.devices import Pose2D
-from robot.sitelocalize import NUDGE_M, NUDGE_RAD
+from robot.sitelocalize import CONFIDENT_SCORE, NUDGE_M, NUDGE_RAD
 
 # key → (dx, dy) in nudge steps, map frame
 NUDGE_KEYS: dict[str, tuple[int, int]] = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0)}
@@ -102,6 +102,9 @@ class SitePoseScreen(ModalScreen[Any]):
                 f"answer {p.choice + 1} of {len(p.candidates)}, score {p.score:.2f}; "
                 "the map shows the robot there",
             ]
+            if p.kind == "ok" and p.score < CONFIDENT_SCORE:
+                lines.append(f"[b yellow]low score (< {CONFIDENT_SCORE:.1f}): check the walls on the map "
+                             "line up before enter[/]")
         if self.message:
             lines.append(f"[b red]{escape(self.message)}[/]")
         lines += [

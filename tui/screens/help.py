@@ -36,8 +36,8 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),
         ("h", "drive --site: show / hide the floor's earlier sessions on the map"),
     )),
-    ("Site pose (drive --site, at start)", (
-        ("← ↑ ↓ →  [ ]", "move the proposed pose 0.1 m on the map / turn it 5° left, right"),
+    ("Site pose", (
+        ("← ↑ ↓ →  [ ]", "drive --site, at start: move the proposed pose 0.1 m / turn it 5°"),
         ("tab  l  enter", "the search's other answer · search again · confirm (then the robot may drive)"),
     )),
     ("Model", (

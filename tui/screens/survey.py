@@ -417,6 +417,11 @@ class SurveyScreen(Screen[None]):
         """The floor dialog: the floor (and building) the robot is on from now on."""
         from tui.screens.floor import FloorScreen
 
+        site = self.backend.site
+        if site is not None:  # the pose estimator runs on that floor's map, the bags go to that floor
+            self.note(f"this session runs on floor {site.floor} of site {site.site.name!r}: for another "
+                      "floor, quit and start drive --site again with its --floor", "warning")
+            return
         session = self.session
         self.app.push_screen(FloorScreen(session.floor, session.building, recording=session.recording),
                              self._floor_chosen)

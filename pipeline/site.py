@@ -184,6 +184,16 @@ class Site:
         names = ", ".join(s.name for s in self.sessions(floor)) or "none"
         raise InputError(f"site {self.root}: floor {floor} has no session {name!r} (sessions: {names})")
 
+    def exports(self, floor: int) -> list[Path]:
+        """The floor's exported datasets: CSVs in exports/ that have their survey.json sidecar
+        (not the sidecars themselves)."""
+        from pipeline.fingerprints import sidecar_path
+
+        d = self.floor_paths(floor).exports
+        if not d.is_dir():
+            return []
+        return [p for p in sorted(d.glob("*.csv")) if sidecar_path(p, "survey").is_file()]
+
     def floor_trajectories(self, floor: int) -> dict[str, Trajectory]:
         """Session name → its trajectory in the site frame, for the sessions that have one."""
         return {s.name: s.trajectory() for s in self.sessions(floor) if s.has_trajectory()}

@@ -64,7 +64,7 @@ def describe_site(root: str | Path) -> dict[str, Any]:
         elif fp.map_yaml.is_file():
             entry["map"] = {"yaml": str(fp.map_yaml), "npz": None}
         entry["sessions"] = [session_summary(s) for s in site.sessions(f)]
-        entry["exports"] = sorted(str(p) for p in fp.exports.glob("*.csv")) if fp.exports.is_dir() else []
+        entry["exports"] = [str(p) for p in site.exports(f)]
         entry["models"] = sorted(str(p) for p in fp.models.iterdir()) if fp.models.is_dir() else []
         floors.append(entry)
     return {"site": str(site.root), "name": site.name, "schema": site.schema, "created": site.created,

@@ -1,0 +1,151 @@
+"""Sites from the CLI (issue 12's "Done when"): three simulated office sessions started at different
+poses, each with its odometry starting at (0, 0, 0) where it stood (`[sim] odom_origin = "start"`,
+as a real robot), put into one site frame by `slam --site`, merged by `export --site`, trained on
+two sessions and evaluated on the third.
+
+The site frame is the first session's start frame, so the truth in the site frame is the
+simulator's ground truth carried by the inverse of that session's true start pose.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import bagread
+from pipeline import site as sitemod
+from pipeline.slam.se2 import compose, inverse, wrap
+from tui.cli import main
+
+OFFICE = Path(__file__).resolve().parents[2] / "robot" / "sim" / "worlds" / "office.toml"
+# (x, y, yaw°) in the world: the office's own start, the west end, the middle of the north side.
+STARTS = {"mon": (9.0, 2.0, 180.0), "tue": (2.0, 2.0, 45.0), "wed": (5.0, 3.3, -90.0)}
+# The first session maps the floor (long enough to see the room from a few places), the others
+# only need to be localized on it and survey a little: simulated seconds per session.
+DURATIONS = {"mon": 24.0, "tue": 6.0, "wed": 6.0}
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def world_starting_at(path: Path, x: float, y: float, yaw: float) -> Path:
+    text = re.sub(r"\[start\]\nx = [^\n]*\ny = [^\n]*\nyaw_deg = [^\n]*\n",
+                  f"[start]\nx = {x}\ny = {y}\nyaw_deg = {yaw}\n", OFFICE.read_text())
+    assert f"x = {x}" in text
+    path.write_text(text)
+    return path
+
+
+def site_truth(bag: Path, stamps: np.ndarray, site_in_world: np.ndarray) -> np.ndarray:
+    """(n, 3) true poses at `stamps` in the site frame."""
+    with bagread.open_bag(bag) as b:
+        gt = bagread.read_ground_truth(b)
+    g = gt.interpolate(stamps)
+    return compose(inverse(site_in_world)[None, :], np.column_stack([g.x, g.y, g.yaw]))
+
+
+def simulate_sessions(work: Path, durations: dict[str, float], extra_config: str = "") -> dict[str, Path]:
+    """One `simulate` bag per start pose, odometry starting at (0, 0, 0) where the robot stands."""
+    cfg = work / "sim.cfg.toml"
+    cfg.write_text(f'[sim]\nodom_origin = "start"\n{extra_config}')
+    out: dict[str, Path] = {}
+    for seed, name in enumerate(STARTS, start=1):
+        world = world_starting_at(work / f"{name}.world.toml", *STARTS[name])
+        argv = ["--config", str(cfg), "simulate", "--duration", str(durations[name]), "--seed", str(seed),
+                "--world", str(world), "--out", str(work / name), "--json"]
+        assert main(argv) == 0
+        out[name] = work / name
+    return out
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return simulate_sessions(tmp_path_factory.mktemp("site_bags"), DURATIONS)
+
+
+def test_odometry_starts_at_zero_in_each_session(bags):
+    for name, bag in bags.items():
+        with bagread.open_bag(bag) as b:
+            odom = bagread.read_trajectory(b, "odom")
+            gt = bagread.read_ground_truth(b)
+        assert abs(odom.x[0]) < 0.01 and abs(odom.y[0]) < 0.01 and abs(odom.yaw[0]) < 0.01
+        x, y, yaw = STARTS[name]  # while the truth starts where the world file puts the robot
+        assert math.hypot(gt.x[0] - x, gt.y[0] - y) < 0.02 and abs(wrap(gt.yaw[0] - math.radians(yaw))) < 0.02
+
+
+def test_three_sessions_into_one_site_frame_merged_trained_and_evaluated(bags, tmp_path, capsys):
+    site = tmp_path / "site"
+    code, out, err = run(capsys, "site", "init", str(site), "--name", "office")
+    assert code == 0 and "site 'office' created" in out, err
+    summaries = {}
+    for name, bag in bags.items():
+        code, out, err = run(capsys, "slam", str(bag), "--site", str(site), "--floor", "0",
+                             "--quality", "live", "--json")
+        assert code == 0, err
+        summaries[name] = json.loads(out)
+        assert (bag / "metadata.yaml").is_file()  # copied, never moved or deleted
+    assert summaries["mon"]["localization"]["method"] == "first map"
+    site_in_world = np.array([*STARTS["mon"][:2], math.radians(STARTS["mon"][2])])
+    for name in ("tue", "wed"):
+        loc = summaries[name]["localization"]
+        assert loc["method"] == "global" and loc["status"].startswith("ok:"), loc
+        # The global localization against the floor map vs the true start in the site frame.
+        with bagread.open_bag(bags[name]) as b:
+            t0 = bagread.read_ground_truth(b).stamps[:1]
+        truth = site_truth(bags[name], t0, site_in_world)[0]
+        x, y, yaw_deg = loc["pose"]
+        assert math.hypot(x - truth[0], y - truth[1]) < 0.05
+        assert abs(math.degrees(wrap(math.radians(yaw_deg) - truth[2]))) < 1.0
+        assert summaries[name]["map_cells_added"] >= 0
+    # Every session's stored trajectory and every exported label, against the truth in the site frame.
+    s = sitemod.open_site(site)
+    trajectories = s.floor_trajectories(0)
+    assert sorted(trajectories) == sorted(STARTS)
+    for name, traj in trajectories.items():
+        truth = site_truth(bags[name], traj.stamps, site_in_world)
+        assert np.hypot(traj.x - truth[:, 0], traj.y - truth[:, 1]).mean() < 0.05, name
+    code, out, err = run(capsys, "export", "--site", str(site), "--floor", "0", "--json")
+    assert code == 0, err
+    csv = site / "floors" / "0" / "exports" / "floor0.csv"
+    rows = pd.read_csv(csv.with_suffix(".rows.csv"))
+    labels = pd.read_csv(csv)
+    assert sorted(rows["session"].unique()) == sorted(STARTS) and len(rows) == len(labels)
+    for name, part in rows.groupby("session"):
+        truth = site_truth(bags[name], part["t_ns"].to_numpy(np.int64), site_in_world)
+        err_m = np.hypot(part["x"] - truth[:, 0], part["y"] - truth[:, 1])
+        assert err_m.mean() < 0.05, (name, err_m.mean())
+        np.testing.assert_allclose(labels.loc[part.index, "X_Pos"], part["x"], atol=1e-4)
+    # Train on two sessions, evaluate the model on the third (exported alone from the site).
+    model = site / "floors" / "0" / "models" / "knn"
+    code, out, err = run(capsys, "train", str(csv), "--test-session", "wed", "--no-refit", "--model", "knn",
+                         "-o", str(model), "--json")
+    assert code == 0, err
+    trained = json.loads(out)
+    wed = tmp_path / "wed.csv"
+    code, _, err = run(capsys, "export", str(site / "floors" / "0" / "sessions" / "wed"), "-o", str(wed))
+    assert code == 0, err
+    code, out, err = run(capsys, "evaluate", str(model), str(wed), "--json")
+    assert code == 0, err
+    scored = json.loads(out)
+    n_wed = int((rows["session"] == "wed").sum())
+    assert trained["split"]["test_sessions"] == ["wed"] and trained["split"]["train"] == len(rows) - n_wed
+    assert scored["rows"] == n_wed == trained["holdout"]["rows"]
+    # The held-out session scored alone is the split's held-out score, row for row.
+    assert scored["vs_labels"]["rmse"] == pytest.approx(trained["holdout"]["vs_labels"]["rmse"], abs=1e-9)
+    assert 0 < scored["vs_labels"]["rmse"] < 4.0  # a KNN on two short sessions: coarse, but in the room
+    code, out, err = run(capsys, "site", "show", str(site), "--json")
+    assert code == 0, err
+    shown = json.loads(out)
+    floor = shown["floors"][0]
+    assert [x["name"] for x in floor["sessions"]] == sorted(STARTS)
+    assert all(x["pose_source"] == "slam" and x["wifi_scans"] >= 5 for x in floor["sessions"])
+    assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(0.05)

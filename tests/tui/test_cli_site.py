@@ -53,12 +53,15 @@ def site_truth(bag: Path, stamps: np.ndarray, site_in_world: np.ndarray) -> np.n
     return compose(inverse(site_in_world)[None, :], np.column_stack([g.x, g.y, g.yaw]))
 
 
-def simulate_sessions(work: Path, durations: dict[str, float], extra_config: str = "") -> dict[str, Path]:
-    """One `simulate` bag per start pose, odometry starting at (0, 0, 0) where the robot stands."""
-    cfg = work / "sim.cfg.toml"
-    cfg.write_text(f'[sim]\nodom_origin = "start"\n{extra_config}')
+def simulate_sessions(work: Path, durations: dict[str, float],
+                      extra_config: dict[str, str] | None = None) -> dict[str, Path]:
+    """One `simulate` bag per start pose, odometry starting at (0, 0, 0) where the robot stands
+    (`extra_config`: more [sim] lines per session)."""
+    work.mkdir(parents=True, exist_ok=True)
     out: dict[str, Path] = {}
     for seed, name in enumerate(STARTS, start=1):
+        cfg = work / f"{name}.cfg.toml"
+        cfg.write_text(f'[sim]\nodom_origin = "start"\n{(extra_config or {}).get(name, "")}')
         world = world_starting_at(work / f"{name}.world.toml", *STARTS[name])
         argv = ["--config", str(cfg), "simulate", "--duration", str(durations[name]), "--seed", str(seed),
                 "--world", str(world), "--out", str(work / name), "--json"]
@@ -83,13 +86,33 @@ def test_odometry_starts_at_zero_in_each_session(bags):
 
 
 def test_three_sessions_into_one_site_frame_merged_trained_and_evaluated(bags, tmp_path, capsys):
+    site_flow(bags, tmp_path, capsys, "live")
+
+
+@pytest.mark.slow
+def test_three_longer_sessions_full_quality_one_later_day(tmp_path, capsys):
+    """The same at full quality on longer sessions; "wed" is a later day when the simulator can
+    move furniture and walk people past (helper h15's [sim] settings; until they exist it is the
+    same office)."""
+    from robot.config import SimConfig
+
+    later_day = ""
+    if {"people", "furniture_shift_m"} <= set(SimConfig.__dataclass_fields__):
+        later_day = "people = true\nfurniture_shift_m = 0.3\nfurniture_seed = 2\n"
+    bags = simulate_sessions(tmp_path / "bags", {"mon": 120.0, "tue": 45.0, "wed": 45.0},
+                             {"wed": later_day})
+    site_flow(bags, tmp_path, capsys, "full")
+
+
+def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+              quality: str) -> None:
     site = tmp_path / "site"
     code, out, err = run(capsys, "site", "init", str(site), "--name", "office")
     assert code == 0 and "site 'office' created" in out, err
     summaries = {}
     for name, bag in bags.items():
         code, out, err = run(capsys, "slam", str(bag), "--site", str(site), "--floor", "0",
-                             "--quality", "live", "--json")
+                             "--quality", quality, "--json")
         assert code == 0, err
         summaries[name] = json.loads(out)
         assert (bag / "metadata.yaml").is_file()  # copied, never moved or deleted
@@ -148,4 +171,69 @@ def test_three_sessions_into_one_site_frame_merged_trained_and_evaluated(bags, t
     floor = shown["floors"][0]
     assert [x["name"] for x in floor["sessions"]] == sorted(STARTS)
     assert all(x["pose_source"] == "slam" and x["wifi_scans"] >= 5 for x in floor["sessions"])
-    assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(0.05)
+    assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(
+        0.05 if quality == "live" else 0.04)
+    # The operator's pose instead of the search: the same session again, started where it truly was.
+    with bagread.open_bag(bags["tue"]) as b:
+        t0 = bagread.read_ground_truth(b).stamps[:1]
+    x, y, yaw = site_truth(bags["tue"], t0, site_in_world)[0]
+    code, out, err = run(capsys, "slam", str(bags["tue"]), "--site", str(site), "--floor", "0", "--session",
+                         "tue-again", "--initial-pose", str(x), str(y), str(math.degrees(yaw)), "--quality",
+                         quality, "--json")
+    assert code == 0, err
+    assert json.loads(out)["localization"]["method"] == "given"
+    again = s.session(0, "tue-again").trajectory()
+    truth = site_truth(bags["tue"], again.stamps, site_in_world)
+    assert np.hypot(again.x - truth[:, 0], again.y - truth[:, 1]).mean() < 0.05
+
+
+def one_line_error(code: int, err: str, verb: str, text: str) -> None:
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"wifi-survey {verb}: error: ") and text in lines[0], lines[0]
+
+
+def test_site_bad_inputs_are_one_line_errors(bags, tmp_path, capsys):
+    from tests.pipeline.test_site import _room_grid
+
+    bag = str(bags["tue"])
+    site = tmp_path / "s"
+    code, _, err = run(capsys, "site", "show", str(tmp_path / "missing"))
+    one_line_error(code, err, "site", "no site at")
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "x").write_text("x")
+    code, _, err = run(capsys, "site", "init", str(tmp_path / "busy"))
+    one_line_error(code, err, "site", "non-empty directory")
+    assert run(capsys, "site", "init", str(site))[0] == 0
+    code, _, err = run(capsys, "slam", bag, "--floor", "0")
+    one_line_error(code, err, "slam", "--floor only with --site DIR")
+    code, _, err = run(capsys, "slam", bag, "--site", str(site))
+    one_line_error(code, err, "slam", "--site needs --floor F")
+    code, _, err = run(capsys, "slam", bag, "--site", str(site), "--floor", "0", "--out", str(tmp_path / "o"))
+    one_line_error(code, err, "slam", "not with --out")
+    code, _, err = run(capsys, "slam", bag, "--site", str(tmp_path / "busy"), "--floor", "0")
+    one_line_error(code, err, "slam", "is not a site")
+    code, _, err = run(capsys, "export", "--site", str(site), "--floor", "3")
+    one_line_error(code, err, "export", "floor 3 has no sessions")
+    code, _, err = run(capsys, "export", bag, "--site", str(site), "--floor", "0")
+    one_line_error(code, err, "export", "not with BAG")
+    code, _, err = run(capsys, "export", "-o", str(tmp_path / "x.csv"))
+    one_line_error(code, err, "export", "give the survey BAG(s), or --site DIR --floor F")
+    code, _, err = run(capsys, "export", bag)
+    one_line_error(code, err, "export", "-o/--output NAME.csv is required")
+    # A floor map of another room: the office scan is found nowhere on it; the error names the
+    # option that gives the pose, and nothing enters the site.
+    s = sitemod.open_site(site)
+    sitemod.save_floor_map(s, 0, _room_grid())
+    before = sorted((p.name, p.stat().st_size) for p in Path(bag).iterdir())
+    code, _, err = run(capsys, "slam", bag, "--site", str(site), "--floor", "0", "--quality", "live")
+    one_line_error(code, err, "slam", "--initial-pose X Y YAW_DEG")
+    assert "could not place" in err and s.sessions(0) == []
+    assert sorted((p.name, p.stat().st_size) for p in Path(bag).iterdir()) == before
+    # A session registered without a site-frame trajectory is not exported in its own frame.
+    sitemod.register_session(s, 0, bag)
+    code, _, err = run(capsys, "export", "--site", str(site), "--floor", "0")
+    one_line_error(code, err, "export", "have no trajectory in the site frame")
+    code, _, err = run(capsys, "slam", bag, "--site", str(site), "--floor", "0")
+    one_line_error(code, err, "slam", "has a session 'tue' already")

@@ -417,15 +417,12 @@ def check_session_name(name: str) -> str:
     return name
 
 
-def register_session(site: Site, floor: int, bag: str | Path, name: str | None = None,
-                     move: bool = False, record: dict[str, Any] | None = None) -> SessionInfo:
-    """Put a rosbag2 directory into the floor's sessions/ (copied; `move`: renamed, same filesystem
-    only). A recorded bag is never deleted: a copy goes to a hidden folder first and is renamed
-    into place when whole; a failed move leaves the bag where it was.
+def check_new_session(site: Site, floor: int, bag: str | Path, name: str | None = None) -> tuple[Path, Path]:
+    """(bag, its session folder) for a bag that can be registered; checked before any work is done.
 
     Raises:
-        InputError: not a readable bag directory, a session of that name exists, the bag is inside
-            the site already, or the copy/move failed.
+        InputError: not a readable rosbag2 directory, a bad name, a session of that name exists,
+            or the bag is inside the site already.
     """
     from pipeline import bagread
 
@@ -442,6 +439,22 @@ def register_session(site: Site, floor: int, bag: str | Path, name: str | None =
                          "(give another name with --session NAME)")
     if _inside(src, site.root):
         raise InputError(f"{src} is inside the site already")
+    return src, dest
+
+
+def register_session(site: Site, floor: int, bag: str | Path, name: str | None = None,
+                     move: bool = False, record: dict[str, Any] | None = None) -> SessionInfo:
+    """Put a rosbag2 directory into the floor's sessions/ (copied; `move`: renamed, same filesystem
+    only). A recorded bag is never deleted: a copy goes to a hidden folder first and is renamed
+    into place when whole; a failed move leaves the bag where it was.
+
+    Raises:
+        InputError: not a readable bag directory, a session of that name exists, the bag is inside
+            the site already, or the copy/move failed.
+    """
+    src, dest = check_new_session(site, floor, bag, name)
+    fp = site.floor_paths(floor)
+    name = dest.name
     try:
         fp.sessions.mkdir(parents=True, exist_ok=True)
         if move:

@@ -158,6 +158,8 @@ def test_register_copies_a_bag_and_lists_it(tmp_path):
         sitemod.register_session(site, 0, bag)
     with pytest.raises(InputError, match="session name"):
         sitemod.register_session(site, 0, bag, name="../x")
+    with pytest.raises(InputError, match="inside the site already"):
+        sitemod.register_session(site, 0, s.path, name="again")
     with pytest.raises(InputError, match="rosbag2 directory"):
         sitemod.register_session(site, 0, tmp_path / "missing")
     moved = sitemod.register_session(site, 1, bag, name="run1b", move=True)

@@ -11,21 +11,25 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from benchmarks.site_bench import (
+    LATER_DAY,
+    STARTS,
+    later_day_supported,
+    simulate_sessions,
+    site_truth,
+    true_start,
+)
 from pipeline import bagread
 from pipeline import site as sitemod
-from pipeline.slam.se2 import compose, inverse, wrap
+from pipeline.slam.se2 import wrap
 from tui.cli import main
 
-OFFICE = Path(__file__).resolve().parents[2] / "robot" / "sim" / "worlds" / "office.toml"
-# (x, y, yaw°) in the world: the office's own start, the west end, the middle of the north side.
-STARTS = {"mon": (9.0, 2.0, 180.0), "tue": (2.0, 2.0, 45.0), "wed": (5.0, 3.3, -90.0)}
 # The first session maps the floor (long enough to see the room from a few places), the others
 # only need to be localized on it and survey a little: simulated seconds per session.
 DURATIONS = {"mon": 24.0, "tue": 6.0, "wed": 6.0}
@@ -35,39 +39,6 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
-
-
-def world_starting_at(path: Path, x: float, y: float, yaw: float) -> Path:
-    text = re.sub(r"\[start\]\nx = [^\n]*\ny = [^\n]*\nyaw_deg = [^\n]*\n",
-                  f"[start]\nx = {x}\ny = {y}\nyaw_deg = {yaw}\n", OFFICE.read_text())
-    assert f"x = {x}" in text
-    path.write_text(text)
-    return path
-
-
-def site_truth(bag: Path, stamps: np.ndarray, site_in_world: np.ndarray) -> np.ndarray:
-    """(n, 3) true poses at `stamps` in the site frame."""
-    with bagread.open_bag(bag) as b:
-        gt = bagread.read_ground_truth(b)
-    g = gt.interpolate(stamps)
-    return compose(inverse(site_in_world)[None, :], np.column_stack([g.x, g.y, g.yaw]))
-
-
-def simulate_sessions(work: Path, durations: dict[str, float],
-                      extra_config: dict[str, str] | None = None) -> dict[str, Path]:
-    """One `simulate` bag per start pose, odometry starting at (0, 0, 0) where the robot stands
-    (`extra_config`: more [sim] lines per session)."""
-    work.mkdir(parents=True, exist_ok=True)
-    out: dict[str, Path] = {}
-    for seed, name in enumerate(STARTS, start=1):
-        cfg = work / f"{name}.cfg.toml"
-        cfg.write_text(f'[sim]\nodom_origin = "start"\n{(extra_config or {}).get(name, "")}')
-        world = world_starting_at(work / f"{name}.world.toml", *STARTS[name])
-        argv = ["--config", str(cfg), "simulate", "--duration", str(durations[name]), "--seed", str(seed),
-                "--world", str(world), "--out", str(work / name), "--json"]
-        assert main(argv) == 0
-        out[name] = work / name
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -94,11 +65,7 @@ def test_three_longer_sessions_full_quality_one_later_day(tmp_path, capsys):
     """The same at full quality on longer sessions; "wed" is a later day when the simulator can
     move furniture and walk people past (helper h15's [sim] settings; until they exist it is the
     same office)."""
-    from robot.config import SimConfig
-
-    later_day = ""
-    if {"people", "furniture_shift_m"} <= set(SimConfig.__dataclass_fields__):
-        later_day = "people = true\nfurniture_shift_m = 0.3\nfurniture_seed = 2\n"
+    later_day = LATER_DAY if later_day_supported() else ""  # TODO(h15): always, once merged
     bags = simulate_sessions(tmp_path / "bags", {"mon": 120.0, "tue": 45.0, "wed": 45.0},
                              {"wed": later_day})
     site_flow(bags, tmp_path, capsys, "full")
@@ -117,14 +84,10 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
         summaries[name] = json.loads(out)
         assert (bag / "metadata.yaml").is_file()  # copied, never moved or deleted
     assert summaries["mon"]["localization"]["method"] == "first map"
-    site_in_world = np.array([*STARTS["mon"][:2], math.radians(STARTS["mon"][2])])
     for name in ("tue", "wed"):
         loc = summaries[name]["localization"]
         assert loc["method"] == "global" and loc["status"].startswith("ok:"), loc
-        # The global localization against the floor map vs the true start in the site frame.
-        with bagread.open_bag(bags[name]) as b:
-            t0 = bagread.read_ground_truth(b).stamps[:1]
-        truth = site_truth(bags[name], t0, site_in_world)[0]
+        truth = true_start(bags[name])  # the global localization vs the true start in the site frame
         x, y, yaw_deg = loc["pose"]
         assert math.hypot(x - truth[0], y - truth[1]) < 0.05
         assert abs(math.degrees(wrap(math.radians(yaw_deg) - truth[2]))) < 1.0
@@ -134,7 +97,7 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
     trajectories = s.floor_trajectories(0)
     assert sorted(trajectories) == sorted(STARTS)
     for name, traj in trajectories.items():
-        truth = site_truth(bags[name], traj.stamps, site_in_world)
+        truth = site_truth(bags[name], traj.stamps)
         assert np.hypot(traj.x - truth[:, 0], traj.y - truth[:, 1]).mean() < 0.05, name
     code, out, err = run(capsys, "export", "--site", str(site), "--floor", "0", "--json")
     assert code == 0, err
@@ -143,7 +106,7 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
     labels = pd.read_csv(csv)
     assert sorted(rows["session"].unique()) == sorted(STARTS) and len(rows) == len(labels)
     for name, part in rows.groupby("session"):
-        truth = site_truth(bags[name], part["t_ns"].to_numpy(np.int64), site_in_world)
+        truth = site_truth(bags[name], part["t_ns"].to_numpy(np.int64))
         err_m = np.hypot(part["x"] - truth[:, 0], part["y"] - truth[:, 1])
         assert err_m.mean() < 0.05, (name, err_m.mean())
         np.testing.assert_allclose(labels.loc[part.index, "X_Pos"], part["x"], atol=1e-4)
@@ -174,16 +137,14 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
     assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(
         0.05 if quality == "live" else 0.04)
     # The operator's pose instead of the search: the same session again, started where it truly was.
-    with bagread.open_bag(bags["tue"]) as b:
-        t0 = bagread.read_ground_truth(b).stamps[:1]
-    x, y, yaw = site_truth(bags["tue"], t0, site_in_world)[0]
+    x, y, yaw = true_start(bags["tue"])
     code, out, err = run(capsys, "slam", str(bags["tue"]), "--site", str(site), "--floor", "0", "--session",
                          "tue-again", "--initial-pose", str(x), str(y), str(math.degrees(yaw)), "--quality",
                          quality, "--json")
     assert code == 0, err
     assert json.loads(out)["localization"]["method"] == "given"
     again = s.session(0, "tue-again").trajectory()
-    truth = site_truth(bags["tue"], again.stamps, site_in_world)
+    truth = site_truth(bags["tue"], again.stamps)
     assert np.hypot(again.x - truth[:, 0], again.y - truth[:, 1]).mean() < 0.05
 
 

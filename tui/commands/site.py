@@ -150,13 +150,8 @@ def run_slam_site(args: argparse.Namespace) -> int:
 
     site = sitemod.open_site(args.site)
     fp = site.floor_paths(args.floor)
-    bag = Path(args.bag)
-    if not bag.is_dir():
-        raise InputError(f"{bag}: --site takes a rosbag2 directory")
-    name = sitemod.check_session_name(args.session or bag.name)
-    if (fp.sessions / name).exists():
-        raise InputError(f"site {site.root}: floor {fp.floor} has a session {name!r} already "
-                         "(give another name with --session NAME)")
+    bag, dest = sitemod.check_new_session(site, fp.floor, args.bag, args.session)
+    name = dest.name
     floor_grid = sitemod.load_floor_grid(site, fp.floor)
     if floor_grid is None and fp.map_yaml.is_file():
         raise InputError(f"{fp.root}: a map_server map without map.npz cannot be tracked against or "

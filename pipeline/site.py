@@ -201,11 +201,13 @@ class Site:
 
 # ---------------------------------------------------------------------- open / create
 def check_floor(floor: Any) -> int:
-    """An integer floor level (as `drive --floor`), else InputError."""
+    """An integer floor level in the range of `drive --floor` (`pipeline.floors`), else InputError."""
+    from pipeline.floors import MAX_FLOOR, MIN_FLOOR
+
     if isinstance(floor, bool) or not isinstance(floor, (int, np.integer)):
         raise InputError(f"floor must be an integer level (e.g. 0, 2, -1), got {floor!r}")
-    if not -1000 < int(floor) < 1000:
-        raise InputError(f"floor {floor} is not a building level (-999 … 999)")
+    if not MIN_FLOOR <= int(floor) <= MAX_FLOOR:
+        raise InputError(f"floor {floor} is not a building level ({MIN_FLOOR} … {MAX_FLOOR})")
     return int(floor)
 
 

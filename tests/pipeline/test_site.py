@@ -91,6 +91,8 @@ def test_create_refuses_existing_content_and_bad_floors(tmp_path):
     for bad in ("2", 1.5, True):
         with pytest.raises(InputError, match="integer level"):
             site.floor_paths(bad)
+    with pytest.raises(InputError, match=r"not a building level \(-99 … 999\)"):
+        site.floor_paths(1000)
 
 
 def test_floor_map_round_trip_is_exact_and_readable_by_map_server_tools(tmp_path):

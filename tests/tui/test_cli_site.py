@@ -173,6 +173,8 @@ def test_site_bad_inputs_are_one_line_errors(bags, tmp_path, capsys):
     one_line_error(code, err, "slam", "--site needs --floor F")
     code, _, err = run(capsys, "slam", bag, "--site", str(site), "--floor", "0", "--out", str(tmp_path / "o"))
     one_line_error(code, err, "slam", "not with --out")
+    code, _, err = run(capsys, "slam", bag, "--site", str(site), "--floor", "1e9")
+    one_line_error(code, err, "slam", "--floor: '1e9' is not a floor number")
     code, _, err = run(capsys, "slam", bag, "--site", str(tmp_path / "busy"), "--floor", "0")
     one_line_error(code, err, "slam", "is not a site")
     code, _, err = run(capsys, "export", "--site", str(site), "--floor", "3")

@@ -111,7 +111,7 @@ def _session_line(s: dict[str, Any]) -> str:
 def add_site_options(p: argparse.ArgumentParser, *, slam: bool) -> None:
     """`--site DIR --floor F` (and for slam: --initial-pose, --session, --move)."""
     p.add_argument("--site", metavar="DIR", help="a site folder (`wifi-survey site init`); needs --floor")
-    p.add_argument("--floor", metavar="F", type=int, help="the site floor (an integer level)")
+    p.add_argument("--floor", metavar="F", help="the site floor (an integer level, as drive --floor)")
     if slam:
         p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW_DEG"),
                        help="with --site: the bag's start pose in the site frame (skips global localization)")
@@ -133,6 +133,9 @@ def check_site_options(args: argparse.Namespace, conflicts: dict[str, Any]) -> N
         return
     if args.floor is None:
         raise InputError("--site needs --floor F (the floor's integer level)")
+    from pipeline.floors import parse_floor
+
+    args.floor = parse_floor(args.floor, "--floor")
     bad = [k for k, v in conflicts.items() if v]
     if bad:
         raise InputError(f"--site keeps its files in the site: not with {', '.join(bad)}")

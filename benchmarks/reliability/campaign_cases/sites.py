@@ -4,13 +4,13 @@ Regression tests: tests/pipeline/test_site.py, tests/tui/test_cli_site.py.
 1. `site init` of a non-empty folder → refused, the folder untouched · 2. a name with terminal
    escapes · 3. `site show` of a folder without site.toml · 4. of a broken site.toml · 5. of a
    newer schema · 6. of a floor folder that is no integer · 7. `site show --json` of a new site ·
-   8. `slam --site` without `--floor` · 9. `--floor` without `--site` · 10. `--site` with `--out` ·
-   11. `--floor x` · 12. `--session ../evil` · 13. `--initial-pose 1 nan 0` · 14. `export --site`
-   of a floor without sessions · 15. `export BAG --site` · 16. `export` of nothing · 17. a bag
-   found nowhere on the floor map → the line names --initial-pose, nothing registered, the bag
-   untouched · 18. `slam --site` of a first bag → registered with its trajectory, the floor map
-   written, the source bag unchanged · 19. `export --site` of a session without a site-frame
-   trajectory → refused
+   8. `slam --site` without `--floor` · 9. `--floor` without `--site` · 10. `--site` with `--out`
+   · 11. `--floor x` · 11b. `--floor 1e9` · 12. `--session ../evil` · 13. `--initial-pose 1 nan 0`
+   · 14. `export --site` of a floor without sessions · 15. `export BAG --site` · 16. `export` of
+   nothing · 17. a bag found nowhere on the floor map → the line names --initial-pose, nothing
+   registered, the bag untouched · 18. `slam --site` of a first bag → registered with its
+   trajectory, the floor map written, the source bag unchanged · 19. `export --site` of a
+   session without a site-frame trajectory → refused
 """
 
 from __future__ import annotations
@@ -122,6 +122,8 @@ def cases(ws: Workspace) -> list[Case]:
         Case("slam_site_with_out", ["slam", str(bag), "--site", str(site), "--floor", "0", "--out",
                                     str(out / "o")], outputs=[out / "o"]),
         Case("slam_site_floor_not_int", ["slam", str(bag), "--site", str(site), "--floor", "x"]),
+        Case("slam_site_floor_out_of_range", ["slam", str(bag), "--site", str(site), "--floor", "1e9"],
+             check=_no_sessions(site)),
         Case("slam_site_session_escape_path", ["slam", str(bag), "--site", str(site), "--floor", "0",
                                                "--session", "../evil"], check=_no_sessions(site)),
         Case("slam_site_initial_pose_nan", ["slam", str(bag), "--site", str(site), "--floor", "0",

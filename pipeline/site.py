@@ -184,6 +184,16 @@ class Site:
         names = ", ".join(s.name for s in self.sessions(floor)) or "none"
         raise InputError(f"site {self.root}: floor {floor} has no session {name!r} (sessions: {names})")
 
+    def exports(self, floor: int) -> list[Path]:
+        """The floor's exported datasets: CSVs in exports/ that have their survey.json sidecar
+        (not the sidecars themselves)."""
+        from pipeline.fingerprints import sidecar_path
+
+        d = self.floor_paths(floor).exports
+        if not d.is_dir():
+            return []
+        return [p for p in sorted(d.glob("*.csv")) if sidecar_path(p, "survey").is_file()]
+
     def floor_trajectories(self, floor: int) -> dict[str, Trajectory]:
         """Session name → its trajectory in the site frame, for the sessions that have one."""
         return {s.name: s.trajectory() for s in self.sessions(floor) if s.has_trajectory()}
@@ -191,11 +201,13 @@ class Site:
 
 # ---------------------------------------------------------------------- open / create
 def check_floor(floor: Any) -> int:
-    """An integer floor level (as `drive --floor`), else InputError."""
+    """An integer floor level in the range of `drive --floor` (`pipeline.floors`), else InputError."""
+    from pipeline.floors import MAX_FLOOR, MIN_FLOOR
+
     if isinstance(floor, bool) or not isinstance(floor, (int, np.integer)):
         raise InputError(f"floor must be an integer level (e.g. 0, 2, -1), got {floor!r}")
-    if not -1000 < int(floor) < 1000:
-        raise InputError(f"floor {floor} is not a building level (-999 … 999)")
+    if not MIN_FLOOR <= int(floor) <= MAX_FLOOR:
+        raise InputError(f"floor {floor} is not a building level ({MIN_FLOOR} … {MAX_FLOOR})")
     return int(floor)
 
 
@@ -407,15 +419,12 @@ def check_session_name(name: str) -> str:
     return name
 
 
-def register_session(site: Site, floor: int, bag: str | Path, name: str | None = None,
-                     move: bool = False, record: dict[str, Any] | None = None) -> SessionInfo:
-    """Put a rosbag2 directory into the floor's sessions/ (copied; `move`: renamed, same filesystem
-    only). A recorded bag is never deleted: a copy goes to a hidden folder first and is renamed
-    into place when whole; a failed move leaves the bag where it was.
+def check_new_session(site: Site, floor: int, bag: str | Path, name: str | None = None) -> tuple[Path, Path]:
+    """(bag, its session folder) for a bag that can be registered; checked before any work is done.
 
     Raises:
-        InputError: not a readable bag directory, a session of that name exists, the bag is inside
-            the site already, or the copy/move failed.
+        InputError: not a readable rosbag2 directory, a bad name, a session of that name exists,
+            or the bag is inside the site already.
     """
     from pipeline import bagread
 
@@ -432,6 +441,22 @@ def register_session(site: Site, floor: int, bag: str | Path, name: str | None =
                          "(give another name with --session NAME)")
     if _inside(src, site.root):
         raise InputError(f"{src} is inside the site already")
+    return src, dest
+
+
+def register_session(site: Site, floor: int, bag: str | Path, name: str | None = None,
+                     move: bool = False, record: dict[str, Any] | None = None) -> SessionInfo:
+    """Put a rosbag2 directory into the floor's sessions/ (copied; `move`: renamed, same filesystem
+    only). A recorded bag is never deleted: a copy goes to a hidden folder first and is renamed
+    into place when whole; a failed move leaves the bag where it was.
+
+    Raises:
+        InputError: not a readable bag directory, a session of that name exists, the bag is inside
+            the site already, or the copy/move failed.
+    """
+    src, dest = check_new_session(site, floor, bag, name)
+    fp = site.floor_paths(floor)
+    name = dest.name
     try:
         fp.sessions.mkdir(parents=True, exist_ok=True)
         if move:

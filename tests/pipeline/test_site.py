@@ -91,6 +91,8 @@ def test_create_refuses_existing_content_and_bad_floors(tmp_path):
     for bad in ("2", 1.5, True):
         with pytest.raises(InputError, match="integer level"):
             site.floor_paths(bad)
+    with pytest.raises(InputError, match=r"not a building level \(-99 … 999\)"):
+        site.floor_paths(1000)
 
 
 def test_floor_map_round_trip_is_exact_and_readable_by_map_server_tools(tmp_path):
@@ -158,6 +160,8 @@ def test_register_copies_a_bag_and_lists_it(tmp_path):
         sitemod.register_session(site, 0, bag)
     with pytest.raises(InputError, match="session name"):
         sitemod.register_session(site, 0, bag, name="../x")
+    with pytest.raises(InputError, match="inside the site already"):
+        sitemod.register_session(site, 0, s.path, name="again")
     with pytest.raises(InputError, match="rosbag2 directory"):
         sitemod.register_session(site, 0, tmp_path / "missing")
     moved = sitemod.register_session(site, 1, bag, name="run1b", move=True)

@@ -64,7 +64,7 @@ def describe_site(root: str | Path) -> dict[str, Any]:
         elif fp.map_yaml.is_file():
             entry["map"] = {"yaml": str(fp.map_yaml), "npz": None}
         entry["sessions"] = [session_summary(s) for s in site.sessions(f)]
-        entry["exports"] = sorted(str(p) for p in fp.exports.glob("*.csv")) if fp.exports.is_dir() else []
+        entry["exports"] = [str(p) for p in site.exports(f)]
         entry["models"] = sorted(str(p) for p in fp.models.iterdir()) if fp.models.is_dir() else []
         floors.append(entry)
     return {"site": str(site.root), "name": site.name, "schema": site.schema, "created": site.created,
@@ -111,7 +111,7 @@ def _session_line(s: dict[str, Any]) -> str:
 def add_site_options(p: argparse.ArgumentParser, *, slam: bool) -> None:
     """`--site DIR --floor F` (and for slam: --initial-pose, --session, --move)."""
     p.add_argument("--site", metavar="DIR", help="a site folder (`wifi-survey site init`); needs --floor")
-    p.add_argument("--floor", metavar="F", type=int, help="the site floor (an integer level)")
+    p.add_argument("--floor", metavar="F", help="the site floor (an integer level, as drive --floor)")
     if slam:
         p.add_argument("--initial-pose", nargs=3, type=float, metavar=("X", "Y", "YAW_DEG"),
                        help="with --site: the bag's start pose in the site frame (skips global localization)")
@@ -133,6 +133,9 @@ def check_site_options(args: argparse.Namespace, conflicts: dict[str, Any]) -> N
         return
     if args.floor is None:
         raise InputError("--site needs --floor F (the floor's integer level)")
+    from pipeline.floors import parse_floor
+
+    args.floor = parse_floor(args.floor, "--floor")
     bad = [k for k, v in conflicts.items() if v]
     if bad:
         raise InputError(f"--site keeps its files in the site: not with {', '.join(bad)}")
@@ -150,13 +153,8 @@ def run_slam_site(args: argparse.Namespace) -> int:
 
     site = sitemod.open_site(args.site)
     fp = site.floor_paths(args.floor)
-    bag = Path(args.bag)
-    if not bag.is_dir():
-        raise InputError(f"{bag}: --site takes a rosbag2 directory")
-    name = sitemod.check_session_name(args.session or bag.name)
-    if (fp.sessions / name).exists():
-        raise InputError(f"site {site.root}: floor {fp.floor} has a session {name!r} already "
-                         "(give another name with --session NAME)")
+    bag, dest = sitemod.check_new_session(site, fp.floor, args.bag, args.session)
+    name = dest.name
     floor_grid = sitemod.load_floor_grid(site, fp.floor)
     if floor_grid is None and fp.map_yaml.is_file():
         raise InputError(f"{fp.root}: a map_server map without map.npz cannot be tracked against or "

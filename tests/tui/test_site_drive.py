@@ -119,10 +119,16 @@ async def test_site_pose_dialog_nudges_confirms_and_holds_the_robot_until_then(t
         info = est.site_info()
         truth = backend.sim.true_pose()
         assert info["nudges"] == 5 and math.hypot(info["pose"][0] - truth.x, info["pose"][1] - truth.y) < 0.03
+        advance(backend, 0.2)  # the session takes the confirmed pose at the next scan
         sent.clear()
         await pilot.press("i")
         advance(backend, 0.3)
         assert any(t != ZERO_TWIST for t in sent)
+        # The survey screen has its keys again (a dialog that dismissed twice, or clobbered
+        # Textual's own _close, left the app without any key input).
+        assert isinstance(app.screen, SurveyScreen)
+        await pilot.press("v")
+        assert screen.query_one(MapPanel).map_layer == "heatmap"
         await pilot.press("ctrl+q")
 
 

@@ -63,6 +63,7 @@ class SitePoseScreen(ModalScreen[Any]):
         self.refresh_hz = refresh_hz
         self.message = ""
         self._shown: Any = ()
+        self._answered = False  # dismissed once: a later poll must not dismiss the screen beneath
 
     def compose(self) -> ComposeResult:
         with Vertical(id="dialog"):
@@ -72,10 +73,17 @@ class SitePoseScreen(ModalScreen[Any]):
         self.border_title = "site localization"
         self.set_interval(1.0 / self.refresh_hz, self._poll)
 
+    def _answer(self, result: Any) -> None:
+        if not self._answered:
+            self._answered = True
+            self.dismiss(result)
+
     def _poll(self) -> None:
+        if self._answered:
+            return
         if self.estimator.phase == "tracking":  # confirmed without the dialog (auto_confirm)
             info = self.estimator.site_info() or {}
-            self.dismiss(Pose2D(*info["pose"]) if "pose" in info else None)
+            self._answer(Pose2D(*info["pose"]) if "pose" in info else None)
             return
         state = (self.estimator.phase, self.estimator.proposal())
         if state != self._shown:
@@ -150,6 +158,8 @@ class SitePoseScreen(ModalScreen[Any]):
         self._try(self.estimator.relocalize)
 
     def action_confirm(self) -> None:
+        if self._answered:
+            return
         pose = self._try(self.estimator.confirm)
         if pose is not None:
-            self.dismiss(pose)
+            self._answer(pose)

@@ -169,8 +169,8 @@ class SurveyScreen(Screen[None]):
         from tui.screens.site_pose import SitePoseScreen
 
         hz = self.app.options.refresh_hz
-        dialog = SitePoseScreen(estimator, on_change=self.refresh_view, refresh_hz=hz)
-        self.app.push_screen(dialog, self._site_pose_confirmed)
+        self.app.push_screen(SitePoseScreen(estimator, on_change=self.refresh_view, refresh_hz=hz),
+                             self._site_pose_confirmed)
 
     def _site_pose_confirmed(self, pose: Any) -> None:
         if pose is not None:

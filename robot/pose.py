@@ -11,6 +11,7 @@ falls back on odometry for that scan and `status()` says why.
 
 from __future__ import annotations
 
+import copy
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -20,6 +21,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from pipeline.slam.frontend import STATUS_OK, ScanMatchingSlam, ScanResult, SlamParams
+from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import deskew_at_poses, scan_points
 from pipeline.slam.se2 import wrap
 from robot.config import Config
@@ -36,12 +38,21 @@ class ScanMatchEstimator:
     Args:
         params: front-end tuning (default: live, one core at 10 Hz).
         laser_mount: base_link → laser (the RPLIDAR's place on the robot).
+        prior_map: a saved map to match against from the first scan on (a site's floor map,
+            `robot.sitelocalize`); None: the map starts empty and the first scan defines it.
     """
 
     name = "lidar"
 
-    def __init__(self, params: SlamParams | None = None, laser_mount: Pose2D | None = None) -> None:
+    def __init__(
+        self,
+        params: SlamParams | None = None,
+        laser_mount: Pose2D | None = None,
+        prior_map: OccupancyGrid | None = None,
+    ) -> None:
         self.slam = ScanMatchingSlam(params or SlamParams())
+        if prior_map is not None:
+            self.slam.grid = prior_map
         mount = laser_mount or Pose2D(0.0, 0.0, 0.0)
         self.laser_mount = np.array([mount.x, mount.y, mount.yaw])
         # (stamp - origin ns, x, y, yaw): times count from the first odometry stamp so the matcher's
@@ -113,6 +124,14 @@ class ScanMatchEstimator:
         with self._lock:
             return _pose2d(self._map_to_odom)
 
+    def set_map_to_odom(self, map_to_odom: Pose2D) -> None:
+        """Place odom in the map (a pose found by global localization): the next scan is matched
+        from there."""
+        m2o = np.array([map_to_odom.x, map_to_odom.y, map_to_odom.yaw])
+        with self._match_lock, self._lock:
+            self.slam.map_to_odom = m2o.copy()
+            self._map_to_odom = m2o
+
     def status(self) -> str:
         """ "ok", or "degraded: <why>" for the latest scan."""
         with self._lock:
@@ -123,6 +142,11 @@ class ScanMatchEstimator:
         """The map so far: (spec, (ny, nx) occupancy probability, 0.5 = unknown) — a copy."""
         with self._match_lock:
             return self.slam.grid.snapshot()
+
+    def map_grid(self) -> OccupancyGrid:
+        """A copy of the whole occupancy grid (log-odds and sub-cell hits: what a site saves)."""
+        with self._match_lock:
+            return copy.deepcopy(self.slam.grid)
 
     def last_pose(self) -> Pose2D | None:
         """map → base_link at the latest scan, or None before the first."""

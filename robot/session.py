@@ -55,7 +55,7 @@ from robot.governor import GovernorState, SpeedGovernor
 from robot.gridmode import GridCollector, GridPlan, GridProgress, event_data
 from robot.odometry import OdomSample, WheelImuOdometry, wrap_angle
 from robot.recorder import BagRecorder
-from robot.safety import SafetySupervisor
+from robot.safety import SafetyDecision, SafetySupervisor
 from robot.supervision import AutonomySupervisor
 from robot.teleop import caps_from_config, clamp_gear, twist_from_teleop
 
@@ -267,6 +267,8 @@ class SurveySession:
         self.feed = SensingFeed(self.estimator, self.initial_pose)
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
+        self.bag_listeners: list[Callable[[Path], None]] = []
+        """Called with each bag's path once it is closed (a site registers its sessions)."""
 
     @property
     def aggregates(self) -> LiveAggregates:
@@ -300,6 +302,10 @@ class SurveySession:
         if self.on_event is not None:
             with contextlib.suppress(Exception):  # a broken UI callback must not stop the robot
                 self.on_event(event)
+
+    def note(self, kind: str, text: str, level: str = "info") -> None:
+        """An event from a part wired to the session (e.g. the site registering a closed bag)."""
+        self._emit(level, kind, text)
 
     def recent_events(self) -> list[SessionEvent]:
         """The last 200 events, oldest first."""
@@ -380,6 +386,8 @@ class SurveySession:
                 return ZERO_TWIST
             hold = autonomous and self.supervision.held
             decision = self.supervisor.decide(state, requested, now, hold=hold)
+            if decision.twist != ZERO_TWIST and self.motion_hold() is not None:
+                decision = SafetyDecision(ZERO_TWIST, "hold")
             self.devices.base.send_velocity(decision.twist)
             self._record("/cmd_vel", now, lambda: rosmsg.twist(decision.twist))
         if state is not None and (state.raw_axes or state.raw_buttons):
@@ -576,6 +584,9 @@ class SurveySession:
             raise InputError(f"already recording to {self._recorder.path}")
         if self._closed:
             raise InputError("the session is closed")
+        hold = self.motion_hold()
+        if hold is not None:  # a bag labelled in an unconfirmed frame would be wrong throughout
+            raise InputError(f"not recording: {hold}")
         now = self.clock.now_ns()
         if path is None:
             base = Path(self.config.survey.bag_dir).expanduser()
@@ -652,7 +663,17 @@ class SurveySession:
             "seed": self.config.sim.seed if self.config.uses_simulator else None,
             "cell_size_m": self.config.survey.cell_size_m,
             "initial_pose": [self.initial_pose.x, self.initial_pose.y, self.initial_pose.yaw],
+            **({"site": site} if (site := self._site_info()) is not None else {}),
         }
+
+    def _site_info(self) -> dict[str, Any] | None:
+        info = getattr(self.estimator, "site_info", None)
+        return info() if info is not None else None
+
+    def motion_hold(self) -> str | None:
+        """Why the robot must stay put now (the estimator waits for the operator), or None."""
+        hold = getattr(self.estimator, "motion_hold", None)
+        return hold() if hold is not None else None
 
     def stop_recording(self) -> Path | None:
         """Close the bag cleanly (every queued message written). Returns its path, or None."""
@@ -669,6 +690,11 @@ class SurveySession:
             "info", "recording",
             f"saved {rec.path} ({counts.total_written} messages, {rec.size_bytes() / 1e6:.1f} MB)",
         )
+        for listener in list(self.bag_listeners):
+            try:
+                listener(rec.path)
+            except Exception as exc:  # the bag is saved whatever a listener does
+                self._emit("error", "recording", f"after saving {rec.path.name}: {exc}")
         return rec.path
 
     @property
@@ -787,7 +813,8 @@ class SurveySession:
         self._record("/wifi/scan", scan.end_ns, lambda: rosmsg.wifi_scan(scan))
         if self.governor.observe_scan(scan):
             self._record_speed_cap()
-        self.aggregates.add_scan(scan, self.pose_at)
+        if self.motion_hold() is None:  # no coverage counted at a pose not confirmed yet
+            self.aggregates.add_scan(scan, self.pose_at)
         if not scan.bss:
             self._emit("warning", "scan", "WiFi scan heard no access point")
         if self._grid is not None:

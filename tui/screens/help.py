@@ -36,6 +36,11 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),
         ("p", "autopilot: I'm here (press at least every [safety] presence_timeout_s, or hold the pad's LB)"),
         ("y", "autopilot: resume after a stop rule stopped it (the log says why)"),
+        ("h", "drive --site: show / hide the floor's earlier sessions on the map"),
+    )),
+    ("Site pose", (
+        ("← ↑ ↓ →  [ ]", "drive --site, at start: move the proposed pose 0.1 m / turn it 5°"),
+        ("tab  l  enter", "the search's other answer · search again · confirm (then the robot may drive)"),
     )),
     ("Model", (
         ("e", "export: align the last bag → fingerprint CSV"),

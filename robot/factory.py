@@ -9,7 +9,6 @@ area, reachable floor and start pose from the simulator's world; the configured 
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any

@@ -185,6 +185,9 @@ def write_png(
                         zorder=3 if truth else 2)
         if trajectories:
             ax.legend(loc="upper right", fontsize=7)
+        # Framed on the map: a drifting odometry path would otherwise set the limits (clipped).
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal")

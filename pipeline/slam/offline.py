@@ -118,28 +118,106 @@ def _scan_frame(bag: bagread.Bag, topic: str) -> str:
     return ""
 
 
+ROOM_EXTENT_M = 12.0  # a trajectory whose bounding box is longer than this is more than a room
+MAX_UNMATCHED = 4  # with odometry, at least every 5th scan is matched (0.5 s at 10 Hz)
+STATUS_BETWEEN = "odometry between matched scans"
+
+# progress(phase, done, total, loops closed): phase "scans" (the front end), then "loop search".
+Progress = Callable[[str, int, int, int], None]
+
+
+@dataclass
+class FrontEndRun:
+    """The front end's pass over a bag: a pose per scan, the keyframes, and the map it built."""
+
+    stamps: np.ndarray  # (n,) ns, each scan's reference time
+    poses: np.ndarray  # (n, 3) map → base_link
+    nodes: list[Node]
+    statuses: Counter
+    keyframes: int
+    grid: OccupancyGrid
+    odometry: Trajectory | None
+    params: SlamParams
+    notes: list[str]
+
+
+def wants_loop_closure(poses: np.ndarray) -> bool:
+    """Loop closure pays off beyond a room: in one room the scan-to-map frame is already consistent
+    (office 320 s: 0.52 cm ATE without, 0.88 cm with), along a floor it removes the drift.
+    "Beyond a room": the trajectory's bounding box is longer than `ROOM_EXTENT_M` on a side."""
+    if len(poses) == 0:
+        return False
+    return bool(np.ptp(poses[:, 0]) > ROOM_EXTENT_M or np.ptp(poses[:, 1]) > ROOM_EXTENT_M)
+
+
 def run_slam(
     bag_path: str | Path,
     params: SlamParams | None = None,
-    loop_closure: bool = False,
+    loop_closure: bool | None = None,
     use_odometry: bool = True,
     topic: str = SCAN_TOPIC,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> OfflineResult:
     """Run SLAM over a bag's scans.
 
     Args:
         bag_path: a rosbag2 directory (ours or foreign).
         params: front-end tuning (default `SlamParams.offline()`).
-        loop_closure: add loop-closure constraints and optimise the pose graph.
+        loop_closure: add loop-closure constraints and optimise the pose graph; None (default):
+            when the trajectory is longer than a room (`wants_loop_closure`).
         use_odometry: False ignores the bag's odometry (LiDAR only).
         topic: the LaserScan topic.
-        progress: called with (scans done, scans total).
+        progress: see `Progress`.
 
     Raises:
         BagError: the bag has no LaserScan on `topic`.
     """
     t0 = time.perf_counter()
+    fe = front_end(bag_path, params, use_odometry, topic, progress)
+    notes = fe.notes
+    pose_arr, grid, closures = fe.poses, fe.grid, 0
+    if loop_closure is None:
+        loop_closure = wants_loop_closure(fe.poses)
+        notes.append(f"loop closure {'on' if loop_closure else 'off'} (trajectory "
+                     f"{np.ptp(fe.poses[:, 0]):.1f} × {np.ptp(fe.poses[:, 1]):.1f} m; on beyond "
+                     f"{ROOM_EXTENT_M:g} m)")
+    if loop_closure and len(fe.nodes) > 2:
+        loop_progress = None if progress is None else (lambda d, n, c: progress("loop search", d, n, c))
+        pose_arr, stats, grid = optimise_with_loop_stats(
+            fe.nodes, fe.poses, fe.params, progress=loop_progress
+        )
+        closures = stats.closures
+        notes.append(
+            f"pose graph: {len(fe.nodes)} keyframes, {closures} loop closures ({stats.wide} estimates "
+            f"corrected by {stats.wide_searches} wide searches, {stats.unconfirmed} wide matches "
+            "unconfirmed, "
+            f"{stats.rejected} rejected as inconsistent)"
+        )
+    traj = Trajectory.build(
+        fe.stamps, pose_arr[:, 0], pose_arr[:, 1], pose_arr[:, 2], schema.MAP_FRAME, "slam", tuple(notes)
+    )
+    seconds = time.perf_counter() - t0
+    return OfflineResult(
+        traj, fe.odometry, grid, fe.statuses, fe.keyframes, closures, seconds, fe.params, notes
+    )
+
+
+def front_end(
+    bag_path: str | Path,
+    params: SlamParams | None = None,
+    use_odometry: bool = True,
+    topic: str = SCAN_TOPIC,
+    progress: Progress | None = None,
+) -> FrontEndRun:
+    """Scan-to-map matching over the bag (see `run_slam`), no pose graph.
+
+    With odometry, a scan is matched only when it may become a keyframe (the prediction moved or
+    turned 90 % of the keyframe step since the last one) or after `MAX_UNMATCHED` unmatched scans;
+    the others take the odometry with the map → odom correction interpolated between the matched
+    scans around them. Only keyframes enter the map, so the map is the same; the scans between are
+    0.1-0.4 s of odometry from a match (sub-mm in the simulator), and the front end costs a
+    quarter.
+    """
     notes: list[str] = []
     with bagread.open_bag(bag_path) as bag:
         if bag.msgtype(topic) != LASER_SCAN or not bag.has(topic):
@@ -161,6 +239,7 @@ def run_slam(
                 coarse=max(params.coarse, 3),
                 max_correction=max(params.max_correction, 1.0),
             )
+        odom_at = _odometry_lookup(odom)
         # map = odom at the first scan: the simulator starts odometry at the true start pose, and a
         # foreign bag's map frame is arbitrary anyway.
         slam = ScanMatchingSlam(params)
@@ -169,13 +248,27 @@ def run_slam(
         statuses: Counter = Counter()
         nodes: list[Node] = []
         last: list[tuple[float, np.ndarray]] = []  # (time, pose) of the last two matches (no odometry)
+        between = _Between()
+        last_key: np.ndarray | None = None
+        step = max(1, total // 100)
         for k, (stamp, _frame, sp) in enumerate(iter_scans(bag, topic, params.max_range)):
             ref = stamp / NS_PER_S + sp.duration
-            result = _process(slam, sp, stamp / NS_PER_S, ref, odom, mount, last)
-            statuses[result.status] += 1
             stamps.append(round(ref * NS_PER_S))
+            if odom_at is not None and last_key is not None:
+                odom_pose = odom_at(np.array([ref]))[0]
+                predicted = compose(slam.map_to_odom, odom_pose)
+                if len(between.rows) < MAX_UNMATCHED and not _near_keyframe_step(last_key, predicted, params):
+                    between.rows.append((len(poses), ref, odom_pose))
+                    poses.append(predicted)
+                    statuses[STATUS_BETWEEN] += 1
+                    _report(progress, k + 1, total, step)
+                    continue
+            result = _process(slam, sp, stamp / NS_PER_S, ref, odom_at, mount, last)
+            between.fill(poses, ref, result.map_to_odom)
+            statuses[result.status] += 1
             poses.append(result.pose)
             if result.keyframe:
+                last_key = result.pose
                 nodes.append(
                     Node(
                         len(poses) - 1,
@@ -184,33 +277,59 @@ def run_slam(
                         mount[:2].copy(),
                     )
                 )
-            if progress is not None:
-                progress(k + 1, total)
+            _report(progress, k + 1, total, step)
+        between.fill(poses, math.inf, slam.map_to_odom)
     if not poses:
         raise BagError(f"bag {bag_path}: {topic} has no scans")
-    pose_arr = np.array(poses)
-    closures = 0
-    grid = slam.grid
-    if loop_closure and len(nodes) > 2:
-        pose_arr, stats, grid = optimise_with_loop_stats(nodes, pose_arr, params)
-        closures = stats.closures
-        notes.append(
-            f"pose graph: {len(nodes)} keyframes, {closures} loop closures ({stats.wide} from "
-            f"{stats.wide_searches} wide searches, {stats.unconfirmed} wide matches unconfirmed, "
-            f"{stats.rejected} rejected as inconsistent)"
-        )
-    traj = Trajectory.build(
-        np.array(stamps),
-        pose_arr[:, 0],
-        pose_arr[:, 1],
-        pose_arr[:, 2],
-        schema.MAP_FRAME,
-        "slam",
-        tuple(notes),
-    )
-    return OfflineResult(
-        traj, odom, grid, statuses, slam.keyframes, closures, time.perf_counter() - t0, params, notes
-    )
+    return FrontEndRun(np.array(stamps), np.array(poses), nodes, statuses, slam.keyframes, slam.grid, odom,
+                       params, notes)
+
+
+def _report(progress: Progress | None, done: int, total: int, step: int) -> None:
+    if progress is not None and (done % step == 0 or done == total):
+        progress("scans", done, total, 0)
+
+
+def _near_keyframe_step(last_key: np.ndarray, predicted: np.ndarray, params: SlamParams) -> bool:
+    d = relative(last_key, predicted)
+    return bool(math.hypot(d[0], d[1]) >= 0.9 * params.keyframe_distance
+                or abs(float(d[2])) >= 0.9 * params.keyframe_angle)
+
+
+@dataclass
+class _Between:
+    """Unmatched scans since the last match, (row, time, odom pose) each, and that match's
+    map → odom correction and time."""
+
+    rows: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
+    m2o: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    t: float = 0.0
+
+    def fill(self, poses: list[np.ndarray], t: float, m2o: np.ndarray) -> None:
+        """Give the unmatched scans their poses, the correction interpolated to their times between
+        the last match's and this one's (at `t`); then this match is the last one."""
+        for row, ref, odom_pose in self.rows:
+            if math.isfinite(t):
+                c = interpolate(np.array([self.t, t]), np.stack([self.m2o, m2o]), np.array([ref]))[0]
+            else:
+                c = self.m2o
+            poses[row] = compose(c, odom_pose)
+        self.rows.clear()
+        self.m2o, self.t = np.asarray(m2o, dtype=float).copy(), t
+
+
+def _odometry_lookup(odom: Trajectory | None) -> Callable[[np.ndarray], np.ndarray] | None:
+    """odom → base_link at given times (s), interpolated; None without odometry."""
+    if odom is None:
+        return None
+    t = (odom.stamps - odom.stamps[0]) / NS_PER_S
+    base = odom.stamps[0] / NS_PER_S
+    poses = np.column_stack([odom.x, odom.y, odom.yaw])
+
+    def pose_at(times: np.ndarray) -> np.ndarray:
+        return interpolate(t, poses, np.asarray(times) - base)
+
+    return pose_at
 
 
 def _process(
@@ -218,18 +337,11 @@ def _process(
     sp: ScanPoints,
     stamp_s: float,
     ref_s: float,
-    odom: Trajectory | None,
+    pose_at: Callable[[np.ndarray], np.ndarray] | None,
     mount: np.ndarray,
     last: list[tuple[float, np.ndarray]],
 ) -> ScanResult:
-    if odom is not None:
-        t = (odom.stamps - odom.stamps[0]) / NS_PER_S
-        base = odom.stamps[0] / NS_PER_S
-        poses = np.column_stack([odom.x, odom.y, odom.yaw])
-
-        def pose_at(times: np.ndarray) -> np.ndarray:
-            return interpolate(t, poses, np.asarray(times) - base)
-
+    if pose_at is not None:
         points = deskew(sp.points, stamp_s + sp.times, ref_s, pose_at, mount)
         return slam.process(points, pose_at(np.array([ref_s]))[0], mount[:2])
     # LiDAR only: predict by constant velocity; the front end's "odometry" is that prediction.

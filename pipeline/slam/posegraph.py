@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,8 +31,6 @@ from pipeline.slam.global_match import GlobalMatcher, GlobalParams, ScanMap
 from pipeline.slam.matcher import LikelihoodField, correlative_search, refine
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.se2 import compose, relative, transform_points, wrap
-
-MAX_GRAPH_NODES = 1200  # dense normal equations: 3·n unknowns
 
 
 @dataclass
@@ -84,8 +83,13 @@ def edge_error(xi: np.ndarray, xj: np.ndarray, z: np.ndarray) -> np.ndarray:
     return relative(z, relative(xi, xj))
 
 
-def optimise(poses: np.ndarray, edges: list[Edge], iterations: int = 15) -> np.ndarray:
-    """Gauss-Newton pose-graph solution (node 0 fixed); returns the new (n, 3) poses."""
+def optimise(poses: np.ndarray, edges: list[Edge], iterations: int = 15, dense: bool = False) -> np.ndarray:
+    """Gauss-Newton pose-graph solution (node 0 fixed); returns the new (n, 3) poses.
+
+    The normal equations are sparse (a 3×3 block per node and per edge): assembled as a
+    scipy.sparse matrix and solved by sparse LU, so every keyframe of a long survey is a node.
+    `dense=True` solves the same equations with numpy (the reference the tests compare with).
+    """
     x = np.asarray(poses, dtype=float).copy()
     n = len(x)
     if n < 2 or not edges:
@@ -95,45 +99,76 @@ def optimise(poses: np.ndarray, edges: list[Edge], iterations: int = 15) -> np.n
     z = np.array([e.z for e in edges])
     info = np.array([e.info for e in edges])
     for _ in range(iterations):
-        xi, xj = x[ei], x[ej]
-        err = edge_error(xi, xj, z)
-        ci, si = np.cos(xi[:, 2]), np.sin(xi[:, 2])
-        cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
-        rz_t = np.stack([np.stack([cz, sz], -1), np.stack([-sz, cz], -1)], 1)  # R_zᵀ
-        ri_t = np.stack([np.stack([ci, si], -1), np.stack([-si, ci], -1)], 1)  # R_iᵀ
-        dri_t = np.stack([np.stack([-si, ci], -1), np.stack([-ci, -si], -1)], 1)  # d R_iᵀ / dθ
-        dt = (xj[:, :2] - xi[:, :2])[:, :, None]
-        m = len(edges)
-        a = np.zeros((m, 3, 3))
-        b = np.zeros((m, 3, 3))
-        a[:, :2, :2] = -rz_t @ ri_t
-        a[:, :2, 2] = (rz_t @ dri_t @ dt)[:, :, 0]
-        a[:, 2, 2] = -1.0
-        b[:, :2, :2] = rz_t @ ri_t
-        b[:, 2, 2] = 1.0
-        h = np.zeros((3 * n, 3 * n))
-        g = np.zeros(3 * n)
-        at_o = np.transpose(a, (0, 2, 1)) @ info
-        bt_o = np.transpose(b, (0, 2, 1)) @ info
-        blocks = {(0, 0): at_o @ a, (0, 1): at_o @ b, (1, 0): bt_o @ a, (1, 1): bt_o @ b}
-        idx = (ei, ej)
-        r3 = np.arange(3)
-        for (p, q), blk in blocks.items():
-            rows = (3 * idx[p])[:, None, None] + r3[None, :, None]
-            cols = (3 * idx[q])[:, None, None] + r3[None, None, :]
-            np.add.at(h, (np.broadcast_to(rows, blk.shape), np.broadcast_to(cols, blk.shape)), blk)
-        for p, mat in ((0, at_o), (1, bt_o)):
-            np.add.at(g, (3 * idx[p])[:, None] + r3[None, :], (mat @ err[:, :, None])[:, :, 0])
-        h[:3, :3] += np.eye(3) * 1e9  # anchor node 0
+        rows, cols, vals, g = _normal_equations(x, ei, ej, z, info)
+        # Anchor node 0; the tiny diagonal keeps a node without edges solvable.
+        anchor = np.concatenate([np.full(3, 1e9), np.zeros(3 * n - 3)]) + 1e-9
+        diag = np.arange(3 * n)
+        rows, cols = np.concatenate([rows, diag]), np.concatenate([cols, diag])
+        vals = np.concatenate([vals, anchor])
         try:
-            step = -np.linalg.solve(h + 1e-9 * np.eye(3 * n), g)
-        except np.linalg.LinAlgError:
+            step = -_solve(rows, cols, vals, g, dense)
+        except (np.linalg.LinAlgError, RuntimeError):
+            break
+        if not np.all(np.isfinite(step)):
             break
         x += step.reshape(n, 3)
         x[:, 2] = wrap(x[:, 2])
         if np.abs(step).max() < 1e-6:
             break
     return x
+
+
+def _normal_equations(
+    x: np.ndarray, ei: np.ndarray, ej: np.ndarray, z: np.ndarray, info: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The linearised system H·δ = −g at x, H as coordinate triplets (rows, cols, values; duplicates
+    add up) and g dense."""
+    n = len(x)
+    xi, xj = x[ei], x[ej]
+    err = edge_error(xi, xj, z)
+    ci, si = np.cos(xi[:, 2]), np.sin(xi[:, 2])
+    cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
+    rz_t = np.stack([np.stack([cz, sz], -1), np.stack([-sz, cz], -1)], 1)  # R_zᵀ
+    ri_t = np.stack([np.stack([ci, si], -1), np.stack([-si, ci], -1)], 1)  # R_iᵀ
+    dri_t = np.stack([np.stack([-si, ci], -1), np.stack([-ci, -si], -1)], 1)  # d R_iᵀ / dθ
+    dt = (xj[:, :2] - xi[:, :2])[:, :, None]
+    m = len(ei)
+    a = np.zeros((m, 3, 3))
+    b = np.zeros((m, 3, 3))
+    a[:, :2, :2] = -rz_t @ ri_t
+    a[:, :2, 2] = (rz_t @ dri_t @ dt)[:, :, 0]
+    a[:, 2, 2] = -1.0
+    b[:, :2, :2] = rz_t @ ri_t
+    b[:, 2, 2] = 1.0
+    at_o = np.transpose(a, (0, 2, 1)) @ info
+    bt_o = np.transpose(b, (0, 2, 1)) @ info
+    idx = (ei, ej)
+    r3 = np.arange(3)
+    rows, cols, vals = [], [], []
+    for (p, q), blk in {(0, 0): at_o @ a, (0, 1): at_o @ b, (1, 0): bt_o @ a, (1, 1): bt_o @ b}.items():
+        r = (3 * idx[p])[:, None, None] + r3[None, :, None]
+        c = (3 * idx[q])[:, None, None] + r3[None, None, :]
+        rows.append(np.broadcast_to(r, blk.shape).ravel())
+        cols.append(np.broadcast_to(c, blk.shape).ravel())
+        vals.append(blk.ravel())
+    g = np.zeros(3 * n)
+    for p, mat in ((0, at_o), (1, bt_o)):
+        np.add.at(g, (3 * idx[p])[:, None] + r3[None, :], (mat @ err[:, :, None])[:, :, 0])
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), g
+
+
+def _solve(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, g: np.ndarray, dense: bool) -> np.ndarray:
+    """Solve H·s = g for H given as coordinate triplets."""
+    size = len(g)
+    if dense:
+        h = np.zeros((size, size))
+        np.add.at(h, (rows, cols), vals)
+        return np.linalg.solve(h, g)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
+    h = coo_matrix((vals, (rows, cols)), shape=(size, size)).tocsc()  # sums the duplicates
+    return np.asarray(spsolve(h, g, permc_spec="MMD_AT_PLUS_A"))
 
 
 def sequential_edges(poses: np.ndarray) -> list[Edge]:
@@ -153,10 +188,10 @@ def sequential_edges(poses: np.ndarray) -> list[Edge]:
 
 @dataclass(frozen=True)
 class LoopStats:
-    """What the loop search did: closures kept, and how many came from the wide search."""
+    """What the loop search did: closures kept, and the wide search's part."""
 
     closures: int = 0
-    wide: int = 0
+    wide: int = 0  # estimates corrected by a confirmed pair of wide matches
     wide_searches: int = 0
     unconfirmed: int = 0  # wide matches no second match agreed with
     rejected: int = 0  # loop edges dropped after the solve (inconsistent with the graph)
@@ -183,11 +218,22 @@ def find_loop_closures(
 
 
 def search_loops(
-    nodes: list[Node], poses: np.ndarray, params: SlamParams, loop: LoopParams | None = None
+    nodes: list[Node],
+    poses: np.ndarray,
+    params: SlamParams,
+    loop: LoopParams | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
 ) -> tuple[list[Edge], LoopStats]:
-    """`find_loop_closures` and what the search did."""
+    """`find_loop_closures` and what the search did.
+
+    A confirmed pair of wide matches makes no edge itself: it corrects the estimate of this node
+    and of every later one (the drift the wide search found), and the narrow search, now within
+    its window, makes the edge, as precise as any other narrow closure. `progress` is called
+    with (nodes searched, nodes, closures so far).
+    """
     lp = loop or LoopParams()
-    travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+    est = np.asarray(poses, dtype=float).copy()  # the estimates, corrected by confirmed wide matches
+    travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(est[:, :2], axis=0).T))])
     out: list[Edge] = []
     pending: list[_Pending] = []
     wide = searches = matches = 0
@@ -195,38 +241,46 @@ def search_loops(
     last_narrow = -lp.wide_after
     k = 0
     while k < len(nodes):
+        if progress is not None:
+            progress(k, len(nodes), len(out))
         reachable = np.flatnonzero(travel[k] - travel[: k + 1] >= lp.min_travel)
         if len(reachable) == 0:
             k += 1
             continue
-        d = np.hypot(*(poses[reachable, :2] - poses[k, :2]).T)
+        d = np.hypot(*(est[reachable, :2] - est[k, :2]).T)
         j = int(reachable[np.argmin(d)])
+        narrow_failed_on_score = d.min() > lp.max_distance  # no candidate in reach counts as "try wide"
         if d.min() <= lp.max_distance:
-            edge = _match_to_submap(nodes, poses, k, j, params, lp)
+            edge, why = _match_to_submap(nodes, est, k, j, params, lp)
             if edge is not None:
                 out.append(edge)
                 last_narrow = k
                 k += lp.skip
                 continue
-        if (d.min() <= lp.wide_distance and k - last_wide >= lp.wide_stride
+            narrow_failed_on_score = why == "score"
+        # Wide only where the narrow search saw a place it could not match (or none in reach): a
+        # degenerate narrow landscape (a featureless corridor) is degenerate for the wide one too.
+        if (narrow_failed_on_score and d.min() <= lp.wide_distance and k - last_wide >= lp.wide_stride
                 and k - last_narrow >= lp.wide_after):
             last_wide = k
             searches += 1
-            edge = _wide_match(nodes, poses, k, j, params, lp)
+            edge = _wide_match(nodes, est, k, j, params, lp)
             if edge is not None:
                 matches += 1
-                matched = compose(poses[edge.i], edge.z)
+                matched = compose(est[edge.i], edge.z)
                 pending = [q for q in pending if k - q.k <= lp.confirm_nodes]
-                agree = [q for q in pending if _consistent(q, k, matched, poses, lp)]
-                if agree:
-                    out += [agree[-1].edge, edge]
-                    wide += 2
+                if any(_consistent(q, k, matched, est, lp) for q in pending):
+                    # Correct this node's estimate and all later ones, then retry k narrowly.
+                    est[k:] = compose(matched[None, :], relative(est[k][None, :], est[k:]))
                     pending = []
-                    k += lp.skip
+                    wide += 1
+                    last_narrow = k
                     continue
                 pending.append(_Pending(k, edge, matched))
         k += 1
-    return out, LoopStats(len(out), wide, searches, matches - wide)
+    if progress is not None:
+        progress(len(nodes), len(nodes), len(out))
+    return out, LoopStats(len(out), wide, searches, matches - 2 * wide)
 
 
 def _consistent(q: _Pending, k: int, matched: np.ndarray, poses: np.ndarray, lp: LoopParams) -> bool:
@@ -260,20 +314,24 @@ def _submap(
 
 def _match_to_submap(
     nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
-) -> Edge | None:
+) -> tuple[Edge | None, str]:
+    """Narrow match of node k against node j's submap → (edge, "") or (None, why: "points", "score"
+    or "degenerate")."""
+    pts = nodes[k].points.astype(float)
+    if len(pts) < params.min_points:
+        return None, "points"
     grid, _ = _submap(nodes, poses, j, params, lp)
     fld = LikelihoodField(
         grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
     )
-    pts = nodes[k].points.astype(float)
-    if len(pts) < params.min_points:
-        return None
     step = max(params.resolution / 4.0, params.angular_step)
     start, _ = correlative_search(fld, pts, poses[k], lp.linear_window, lp.angular_window, step, coarse=4)
     match = refine(fld, pts, start, params.iterations, params.degenerate_ratio)
-    if match.score < lp.min_score or match.degenerate_axis is not None:
-        return None
-    return Edge(j, k, relative(poses[j], match.pose), _LOOP_INFO, loop=True)
+    if match.score < lp.min_score:
+        return None, "score"
+    if match.degenerate_axis is not None:
+        return None, "degenerate"
+    return Edge(j, k, relative(poses[j], match.pose), _LOOP_INFO, loop=True), ""
 
 
 def _wide_match(
@@ -313,21 +371,21 @@ def optimise_with_loops(
 
 
 def optimise_with_loop_stats(
-    nodes: list[Node], scan_poses: np.ndarray, params: SlamParams, loop: LoopParams | None = None
+    nodes: list[Node],
+    scan_poses: np.ndarray,
+    params: SlamParams,
+    loop: LoopParams | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
 ) -> tuple[np.ndarray, LoopStats, OccupancyGrid]:
-    """`optimise_with_loops` with the loop search's `LoopStats` in place of the closure count."""
+    """`optimise_with_loops` with the loop search's `LoopStats` in place of the closure count;
+    `progress` as `search_loops`'s. Every keyframe is a graph node (the solve is sparse)."""
     lp = loop or LoopParams()
-    if len(nodes) > MAX_GRAPH_NODES:  # thin evenly: the graph solve is dense
-        keep = np.linspace(0, len(nodes) - 1, MAX_GRAPH_NODES).round().astype(int)
-        graph_nodes = [nodes[i] for i in keep]
-    else:
-        graph_nodes = list(nodes)
-    before = np.array([scan_poses[nd.index] for nd in graph_nodes])
-    loops, stats = search_loops(graph_nodes, before, params, lp)
+    before = np.array([scan_poses[nd.index] for nd in nodes])
+    loops, stats = search_loops(nodes, before, params, lp, progress)
     after, kept = optimise_rejecting_outliers(before, sequential_edges(before), loops, lp)
     stats = dataclasses.replace(stats, closures=len(kept), rejected=len(loops) - len(kept))
     # Each scan moves rigidly with the last graph node at or before it.
-    idx = np.array([nd.index for nd in graph_nodes])
+    idx = np.array([nd.index for nd in nodes])
     owner = np.clip(np.searchsorted(idx, np.arange(len(scan_poses)), side="right") - 1, 0, len(idx) - 1)
     new = compose(after[owner], relative(before[owner], scan_poses))
     grid = params.new_grid()

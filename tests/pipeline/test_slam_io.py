@@ -157,3 +157,18 @@ def test_png_of_a_grid(tmp_path):
     )
     img = np.asarray(Image.open(path))
     assert img.ndim == 3 and img.shape[0] > 100
+
+
+def test_png_is_framed_on_the_map_not_on_a_path_that_leaves_it(tmp_path):
+    spec = GridSpec(0.0, 0.0, 0.05, 200, 100)  # 10 m × 5 m, all free
+    prob = np.full((100, 200), 0.1)
+    inside = {"refined": np.array([[1.0, 1.0], [9.0, 4.0]])}
+    drifting = {**inside, "odometry": np.array([[1.0, 1.0], [30.0, -20.0]])}  # metres off the map
+    counts = []
+    for name, lines in (("in", inside), ("off", drifting)):
+        img = np.asarray(Image.open(write_png(tmp_path / f"{name}.png", spec, prob, lines)).convert("L"))
+        counts.append(int((img == PIX_FREE).sum()))  # the map's free cells
+    img_in = np.asarray(Image.open(tmp_path / "in.png").convert("L"))
+    assert counts[0] / img_in.size > 0.6  # the map fills the picture
+    # The path off the map changes a line and the legend, not the framing.
+    assert abs(counts[1] - counts[0]) < 0.05 * counts[0], counts

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import sys
 
@@ -12,7 +13,7 @@ from pipeline.errors import BagError, InputError
 from pipeline.slam import tum
 from pipeline.slam.frontend import SlamParams
 from pipeline.slam.mapio import PIX_FREE, PIX_OCCUPIED, read_map
-from pipeline.slam.offline import run_slam
+from pipeline.slam.offline import run_slam, wants_loop_closure
 from tests.shared_data import BAGS
 from tui.cli import OneLineParser
 from tui.commands import slam as slam_verb
@@ -41,8 +42,15 @@ def test_slam_verb_on_a_read_only_lidar_only_foreign_bag(tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["slam", str(STRAIGHT), "--quality", "live", "--out", str(out), "--json"])
     assert rc == 0
-    summary = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
     assert summary["scans"] == 147 and summary["source"] == "slam"  # every scan got a pose
+    assert summary["loop_closures"] == 0 and any(n.startswith("loop closure off (trajectory ")
+                                                 for n in summary["notes"])  # 1.3 m: not beyond a room
+    # stderr is not a terminal here: a progress line per 10 %, not one line rewritten with \r.
+    lines = captured.err.splitlines()
+    assert lines[0] == "slam: 0 % (1/147 scans)" and lines[-1] == "slam: 100 % (147/147 scans)"
+    assert len(lines) == 11 and not any("\r" in line for line in lines)
     assert summary["degraded_scans"] == 0 and "odometry: none" in summary["notes"]
     assert not (STRAIGHT / tum.SIDECAR_TUM).exists()  # written where told, not into the bag
     traj = tum.load_refined(out)
@@ -103,3 +111,47 @@ def test_import_a_tum_file_or_another_bags_tf_as_the_bags_trajectory(tmp_path, c
     assert "stored tum:ext.txt" in capsys.readouterr().out
     assert tum.load_refined(bag).source == "tum:ext.txt"
     assert main(["slam", str(bag), "--import-tum", "x", "--import-bag", "y"]) == 2
+
+
+def test_loop_closure_is_on_by_default_beyond_a_room() -> None:
+    t = np.linspace(0, 2 * np.pi, 200)
+    room = np.column_stack([5 + 4.5 * np.cos(t), 2 + 1.8 * np.sin(t), t])  # 9 m × 3.6 m: the office room
+    floor = np.column_stack([12 + 11 * np.cos(t), 7 + 6 * np.sin(t), t])  # 22 m × 12 m: round a floor
+    assert not wants_loop_closure(room) and wants_loop_closure(floor)
+    assert wants_loop_closure(floor[:, [1, 0, 2]])  # either side counts
+    assert not wants_loop_closure(np.zeros((0, 3)))
+
+
+@needs_bags
+def test_loop_closure_forced_on_and_off(tmp_path, capsys):
+    assert main(["slam", str(STRAIGHT), "--quality", "live", "--out", str(tmp_path / "a"), "--json",
+                 "--loop-closure"]) == 0
+    captured = capsys.readouterr()
+    notes = json.loads(captured.out)["notes"]
+    assert any(n.startswith("pose graph: ") for n in notes)  # searched although 1.3 m is a room
+    assert not any(n.startswith("loop closure off") for n in notes)
+    assert captured.err.splitlines()[-1].startswith("slam: loop search 100 % (")
+    assert main(["slam", str(STRAIGHT), "--quality", "live", "--out", str(tmp_path / "b"), "--json",
+                 "--no-loop-closure"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert not any(n.startswith(("pose graph: ", "loop closure ")) for n in notes)
+    with pytest.raises(SystemExit) as exc:
+        main(["slam", str(STRAIGHT), "--loop-closure", "--no-loop-closure"])
+    assert exc.value.code == 2
+
+
+def test_progress_on_a_terminal_rewrites_one_line() -> None:
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    out = Tty()
+    progress = slam_verb._Progress(out)
+    for done in range(1, 1201):
+        progress("scans", done, 1200, 0)
+    progress("loop search", 50, 100, 7)
+    progress.close()
+    text = out.getvalue()
+    assert text.count("\r") == 101 + 1  # 0 … 100 %, then the loop search
+    assert text.endswith("\rslam: loop search 50 % (50/100 keyframes, 7 loops closed)\x1b[K\n")
+    assert "\rslam: 40 % (480/1,200 scans)\x1b[K" in text

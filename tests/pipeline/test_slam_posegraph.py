@@ -104,7 +104,8 @@ def test_wide_search_closes_a_loop_the_narrow_search_cannot(big_drift) -> None:
     narrow, narrow_stats = search_loops(nodes, est, SlamParams(), LoopParams(wide_distance=0.0))
     assert narrow == [] and narrow_stats.wide_searches == 0
     loops, stats = search_loops(nodes, est, SlamParams())
-    assert stats.closures >= 2 and stats.wide == stats.closures
+    # A confirmed wide pair corrects the estimate; the narrow search then makes the edges.
+    assert stats.wide >= 1 and stats.closures >= 2
     for e in loops:  # each near the true relative pose (the submaps themselves are smeared by the drift)
         d = relative(relative(true[e.i], true[e.j]), e.z)
         assert math.hypot(d[0], d[1]) < 0.15 and abs(math.degrees(d[2])) < 2.5
@@ -130,3 +131,36 @@ def test_a_false_loop_edge_is_dropped_and_the_true_ones_kept() -> None:
     assert kept == good
     assert np.hypot(*(out[:, :2] - true[:, :2]).T).max() < 0.1
     assert optimise_rejecting_outliers(est, sequential_edges(est), good)[1] == good
+
+
+def _noisy_graph(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, list[Edge]]:
+    """A drifting walk round a loop n nodes long, with loop edges to the true relative poses."""
+    true = np.array([[3 * math.cos(t), 2 * math.sin(t), t + math.pi / 2]
+                     for t in np.linspace(0, 6 * math.pi, n, endpoint=False)])
+    rng = np.random.default_rng(seed)
+    est = [true[0]]
+    for i in range(1, n):
+        step = relative(true[i - 1], true[i]) + rng.normal(0, [0.002, 0.002, 0.001]) + [0, 0, 0.0005]
+        est.append(compose(est[-1], step))
+    est = np.array(est)
+    info = np.diag([2500.0, 2500.0, 13000.0])
+    loops = [Edge(i, j, relative(true[i], true[j]), info, True)
+             for i in range(0, n - n // 3, max(1, n // 40)) for j in (i + n // 3,)]
+    return true, est, sequential_edges(est) + loops
+
+
+def test_the_sparse_solver_equals_the_dense_one() -> None:
+    _true, est, edges = _noisy_graph(120, seed=3)
+    sparse = optimise(est, edges)
+    dense = optimise(est, edges, dense=True)
+    assert np.abs(sparse - est).max() > 0.05  # the loop edges moved the graph
+    np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-9)
+
+
+def test_a_graph_over_the_old_node_cap_is_solved_whole() -> None:
+    true, est, edges = _noisy_graph(3000, seed=4)
+    out = optimise(est, edges)
+    assert len(out) == 3000
+    err_before = np.hypot(*(est[:, :2] - true[:, :2]).T).max()
+    err_after = np.hypot(*(out[:, :2] - true[:, :2]).T).max()
+    assert err_before > 0.5 and err_after < 0.1 * err_before, (err_before, err_after)

@@ -38,7 +38,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("bag", help="rosbag2 directory with sensor_msgs/LaserScan on /scan")
-    p.add_argument("--loop-closure", action="store_true", help="close loops and optimise the pose graph")
+    lc = p.add_mutually_exclusive_group()
+    lc.add_argument(
+        "--loop-closure",
+        dest="loop_closure",
+        action="store_const",
+        const=True,
+        help="close loops and optimise the pose graph (default: when the path is longer than a room, "
+        "a bounding box over 12 m)",
+    )
+    lc.add_argument("--no-loop-closure", dest="loop_closure", action="store_const", const=False,
+                    help="never close loops (scan-to-map only)")
     p.add_argument("--out", help="directory for the refined trajectory (default: the bag directory)")
     p.add_argument("--map-out", help="directory for map.pgm, map.yaml, map.png (default: as --out)")
     p.add_argument(
@@ -94,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         summary["hints"] = _sparse_note(traj)  # not "notes": those are stored as the trajectory's notes
     else:
         params = SlamParams.offline() if args.quality == "full" else SlamParams()
-        progress = _progress if sys.stderr.isatty() and not args.json else None
+        progress = _Progress(sys.stderr)
         result = run_slam(
             bag_dir,
             params,
@@ -103,8 +113,7 @@ def run(args: argparse.Namespace) -> int:
             topic=args.scan_topic,
             progress=progress,
         )
-        if progress:
-            print(file=sys.stderr)
+        progress.close()
         traj, grid = result.trajectory, result.grid
         summary.update(
             source="slam",
@@ -259,9 +268,36 @@ def _ate_table(
     return errors, truth, others
 
 
-def _progress(done: int, total: int) -> None:
-    if done % 50 == 0 or done == total:
-        print(f"\rslam: {done}/{total} scans", end="", file=sys.stderr, flush=True)
+class _Progress:
+    """Progress on stderr: one line rewritten in place on a terminal; elsewhere (a log, CI, a pipe)
+    a line at every 10 % of each phase, e.g. `slam: 40 % (4,800/12,000 scans)`."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.last: tuple[str, int] = ("", -1)  # phase and the percent (tty) or tenth reported last
+        self.dirty = False
+
+    def __call__(self, phase: str, done: int, total: int, loops: int) -> None:
+        pct = 100 * done // max(total, 1)
+        mark = (phase, pct if self.tty else pct // 10)  # a line per percent on a terminal, else per 10 %
+        if mark == self.last:
+            return
+        self.last = mark
+        what = f"{done:,}/{total:,} scans" if phase == "scans" else f"{done:,}/{total:,} keyframes"
+        label = "slam:" if phase == "scans" else f"slam: {phase}"
+        extra = f", {loops:,} loops closed" if phase != "scans" else ""
+        line = f"{label} {pct} % ({what}{extra})"
+        if self.tty:
+            print(f"\r{line}\x1b[K", end="", file=self.stream, flush=True)
+            self.dirty = True
+        else:
+            print(line, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.dirty:
+            print(file=self.stream)
+            self.dirty = False
 
 
 def _print(summary: dict[str, Any]) -> None:

@@ -118,6 +118,13 @@ def label_error(bag: bagread.Bag, traj: Trajectory, truth: Trajectory) -> dict:
     }
 
 
+def _timed(bag: Path, params: SlamParams, loop_closure: bool | None) -> tuple:
+    """`run_slam` and its CPU seconds (this process, one BLAS thread)."""
+    c0 = time.process_time()
+    res = run_slam(bag, params, loop_closure=loop_closure)
+    return res, time.process_time() - c0
+
+
 def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, loop_closure: bool,
                  quality: str = "full", bag: Path | None = None, loop_only: bool = False) -> dict:
     """ATE and label error per pose source over one simulated survey.
@@ -136,19 +143,24 @@ def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, l
         headless_survey(replace_section(config, "lidar", pose_estimator="lidar"), duration, out)
     sim_s = time.perf_counter() - c0
     params = SlamParams.offline() if quality == "full" else SlamParams()
-    refined = {} if loop_only else {f"offline ({quality})": run_slam(out, params)}
-    if loop_closure or loop_only:
-        refined[f"offline ({quality}) + loop closure"] = run_slam(out, params, loop_closure=True)
+    refined: dict[str, tuple] = {}  # name → (OfflineResult, CPU s)
+    if not loop_only:  # what `wifi-survey slam BAG` does: loop closure by the "beyond a room" criterion
+        refined[f"offline ({quality}), default"] = _timed(out, params, None)
+    if (loop_closure or loop_only) and not any(r.loop_closures for r, _ in refined.values()):
+        refined[f"offline ({quality}) + loop closure"] = _timed(out, params, True)
     rows: dict[str, dict] = {}
     with bagread.open_bag(out) as bag:
         truth = bagread.read_ground_truth(bag)
         for name, source in (("odometry only (/odom)", "odom"), ("live lidar (/survey/pose)", "survey")):
             traj = bagread.read_trajectory(bag, source)
             rows[name] = {"ate": ate(traj, truth).as_dict(), "labels": label_error(bag, traj, truth)}
-        for name, res in refined.items():
+        real_s = bag.info.duration_s
+        for name, (res, cpu) in refined.items():
             rows[name] = {"ate": ate(res.trajectory, truth).as_dict(),
                           "labels": label_error(bag, res.trajectory, truth),
-                          "slam_wall_s": round(res.seconds, 1), "loop_closures": res.loop_closures,
+                          "slam_wall_s": round(res.seconds, 1), "slam_cpu_s": round(cpu, 1),
+                          "x_real_time": round(real_s / max(cpu, 1e-9), 1), "keyframes": res.keyframes,
+                          "loop_closures": res.loop_closures,
                           "degraded_scans": res.degraded, "statuses": dict(res.statuses),
                           "notes": res.notes}
     return {"duration_s": duration, "seed": seed, "world": world or "office (packaged)",
@@ -162,12 +174,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--survey", type=float, metavar="SECONDS", help="also run a simulated survey this long")
     ap.add_argument("--world", help="world TOML for --survey (default: the packaged office)")
-    ap.add_argument("--loop-closure", action="store_true", help="--survey: also offline with loop closure")
+    ap.add_argument("--loop-closure", action="store_true",
+                    help="--survey: also offline with loop closure forced on (when the default left it off)")
     ap.add_argument("--keep", help="--survey: keep the bags in this directory")
     ap.add_argument("--quality", choices=("full", "live"), default="full", help="--survey: offline settings")
     ap.add_argument("--bag", type=Path, help="--survey: re-use this survey bag (one kept by --keep)")
     ap.add_argument("--loop-only", action="store_true",
-                    help="--survey: only the offline run with loop closure")
+                    help="--survey: only the offline run with loop closure forced on")
     args = ap.parse_args(argv)
     out: dict = {"matcher": bench_matcher(args.scans, args.beams, args.seed)}
     m = out["matcher"]
@@ -191,14 +204,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nsurvey {args.survey:.0f} s, seed {args.seed}:")
         print(
             f"  {'pose source':24s} {'ATE RMSE':>9s} {'ATE max':>8s} {'yaw RMSE':>9s} "
-            f"{'label mean':>11s} {'label p95':>10s} {'label max':>10s} {'loops':>6s} {'SLAM s':>7s}"
+            f"{'label mean':>11s} {'label p95':>10s} {'label max':>10s} {'loops':>6s} {'nodes':>6s} "
+            f"{'CPU s':>7s} {'×real':>6s}"
         )
         for name, r in out["survey"]["sources"].items():
             a, lab = r["ate"], r["labels"]
             print(
                 f"  {name:24s} {a['rmse']:8.3f}m {a['max']:7.3f}m {a['yaw_rmse_deg']:8.2f}° "
                 f"{lab['mean']:10.3f}m {lab['p95']:9.3f}m {lab['max']:9.3f}m "
-                f"{r.get('loop_closures', ''):>6} {r.get('slam_wall_s', ''):>7}"
+                f"{r.get('loop_closures', ''):>6} {r.get('keyframes', ''):>6} {r.get('slam_cpu_s', ''):>7} "
+                f"{r.get('x_real_time', ''):>6}"
             )
     print(json.dumps(out, indent=2))
     return 0

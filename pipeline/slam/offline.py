@@ -119,7 +119,7 @@ def _scan_frame(bag: bagread.Bag, topic: str) -> str:
 
 
 ROOM_EXTENT_M = 12.0  # a trajectory whose bounding box is longer than this is more than a room
-MAX_UNMATCHED = 4  # with odometry, at least every 5th scan is matched (0.5 s at 10 Hz)
+MAX_UNMATCHED = 9  # with odometry, at least every 10th scan is matched (1 s at 10 Hz)
 STATUS_BETWEEN = "odometry between matched scans"
 
 # progress(phase, done, total, loops closed): phase "scans" (the front end), then "loop search".
@@ -212,11 +212,10 @@ def front_end(
     """Scan-to-map matching over the bag (see `run_slam`), no pose graph.
 
     With odometry, a scan is matched only when it may become a keyframe (the prediction moved or
-    turned 90 % of the keyframe step since the last one) or after `MAX_UNMATCHED` unmatched scans;
-    the others take the odometry with the map → odom correction interpolated between the matched
-    scans around them. Only keyframes enter the map, so the map is the same; the scans between are
-    0.1-0.4 s of odometry from a match (sub-mm in the simulator), and the front end costs a
-    quarter.
+    turned a keyframe step since the last one) or after `MAX_UNMATCHED` unmatched scans; the
+    others take the odometry with the map → odom correction interpolated between the matched scans
+    around them. Only keyframes enter the map, so the map is built from the same scans; a scan in
+    between is a few centimetres of odometry from a match on either side.
     """
     notes: list[str] = []
     with bagread.open_bag(bag_path) as bag:
@@ -257,7 +256,7 @@ def front_end(
             if odom_at is not None and last_key is not None:
                 odom_pose = odom_at(np.array([ref]))[0]
                 predicted = compose(slam.map_to_odom, odom_pose)
-                if len(between.rows) < MAX_UNMATCHED and not _near_keyframe_step(last_key, predicted, params):
+                if len(between.rows) < MAX_UNMATCHED and not _keyframe_step(last_key, predicted, params):
                     between.rows.append((len(poses), ref, odom_pose))
                     poses.append(predicted)
                     statuses[STATUS_BETWEEN] += 1
@@ -290,10 +289,10 @@ def _report(progress: Progress | None, done: int, total: int, step: int) -> None
         progress("scans", done, total, 0)
 
 
-def _near_keyframe_step(last_key: np.ndarray, predicted: np.ndarray, params: SlamParams) -> bool:
+def _keyframe_step(last_key: np.ndarray, predicted: np.ndarray, params: SlamParams) -> bool:
     d = relative(last_key, predicted)
-    return bool(math.hypot(d[0], d[1]) >= 0.9 * params.keyframe_distance
-                or abs(float(d[2])) >= 0.9 * params.keyframe_angle)
+    return bool(math.hypot(d[0], d[1]) >= params.keyframe_distance
+                or abs(float(d[2])) >= params.keyframe_angle)
 
 
 @dataclass

@@ -1,19 +1,27 @@
 """Loop closure and pose-graph optimisation over the front end's keyframes (offline).
 
-Nodes are keyframes; consecutive nodes are tied by the relative pose the front end found;
-a loop closure ties a node to an earlier one it revisits, found by matching its scan against a
-local submap of that earlier place, accepted only with a high score and a well-posed landscape.
-Two searches: a narrow correlative one (±0.5 m, ±10°, the front end's matcher) when an earlier
-node is within 1.5 m of the estimate, and, when that finds nothing, a wide one by branch and
-bound (`pipeline.slam.global_match`: ±5 m, ±30°) against an earlier node within 5 m — so a
-drift of metres still closes. A wide match is taken only when it is unambiguous in its window and
-a second wide match a few nodes later implies the same correction (two independent scans
-agreeing); after the solve, loop edges that the solution cannot satisfy (residual above 10 cm or
-3°: a wrong match the rest of the graph contradicts) are dropped and the graph solved again.
-The graph is solved by
-Gauss-Newton on SE(2) (the g2o/Karto formulation, as slam_toolbox's Ceres back end): every edge
-(i, j, z) has the error e = z⁻¹ ∘ (xᵢ⁻¹ ∘ xⱼ) weighted by its information; node 0 is fixed.
-Then every scan's pose is moved with its keyframe and the map is rebuilt at the new poses.
+Nodes are keyframes (all of them: the solve is sparse, there is no node cap); consecutive nodes
+are tied by the relative pose the front end found; a loop closure ties a node to an earlier one it
+revisits, found by matching its scan against a local submap of that earlier place, accepted only
+with a high score and a well-posed landscape. Two searches: a narrow correlative one (±0.5 m,
+±10°, the front end's matcher) when an earlier node is within 1.5 m of the estimate, and, when
+that failed on score (not on a degenerate landscape) or had no candidate in reach, a wide one by
+branch and bound (`pipeline.slam.global_match`: ±5 m, ±30°) against an earlier node within 5 m —
+so a drift of metres still closes. A wide match is used only when it is unambiguous in its window
+and a second wide match a few nodes later implies the same correction (two independent scans
+agreeing); it then makes no edge itself: it corrects the estimate of the node and of all later
+ones, and the narrow search, now within its window, makes the edges (wide matches were measured
+less precise: corridor 1.74 → 1.96 cm ATE when they were edges). After the solve, loop edges that
+the solution cannot satisfy (residual above 10 cm or 3°: a wrong match the rest of the graph
+contradicts) are dropped and the graph solved again.
+
+The graph is solved by Gauss-Newton on SE(2) (the g2o/Karto formulation, as slam_toolbox's Ceres
+back end): every edge (i, j, z) has the error e = z⁻¹ ∘ (xᵢ⁻¹ ∘ xⱼ) weighted by its information;
+node 0 is fixed; the normal equations are assembled sparse (scipy.sparse) and solved by sparse
+LU. Information is fixed per edge kind (the match's own Gauss-Newton JᵀJ reads a wall's ragged
+texture as a constraint, see docs/slam.md): sequential σ = 1 cm + 2 % of the step and 0.3° + 2 %,
+loop σ = 2 cm and 0.5°. Then every scan's pose is moved with its keyframe and the map is rebuilt
+at the new poses.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from pipeline.slam.frontend import SlamParams
 from pipeline.slam.global_match import GlobalMatcher, GlobalParams, ScanMap
 from pipeline.slam.matcher import LikelihoodField, correlative_search, refine
 from pipeline.slam.occupancy import OccupancyGrid
+from pipeline.slam.scan import subsample
 from pipeline.slam.se2 import compose, relative, transform_points, wrap
 
 
@@ -64,6 +73,7 @@ class LoopParams:
     linear_window: float = 0.5
     angular_window: float = math.radians(10.0)
     min_score: float = 0.55
+    search_points: int = 400  # points of the narrow correlative search (evenly spread)
     skip: int = 5  # nodes skipped after an accepted closure
     # The wide search (branch and bound), when the narrow one finds nothing; 0 turns it off.
     wide_distance: float = 5.0  # an earlier node this close (estimate), searched ± this far
@@ -200,14 +210,10 @@ class LoopStats:
 @dataclass
 class _Pending:
     k: int
-    edge: Edge
-    pose: np.ndarray  # node k's matched pose
+    pose: np.ndarray  # node k's wide-matched pose
 
 
 _LOOP_INFO = np.diag([1 / 0.02**2, 1 / 0.02**2, 1 / math.radians(0.5) ** 2])
-# A wide match is weighted less: it is there to pull a drift of metres back, and its submap can be
-# smeared by that very drift; where narrow closures exist, they should decide the last centimetre.
-_WIDE_INFO = np.diag([1 / 0.05**2, 1 / 0.05**2, 1 / math.radians(1.0) ** 2])
 
 
 def find_loop_closures(
@@ -264,10 +270,9 @@ def search_loops(
                 and k - last_narrow >= lp.wide_after):
             last_wide = k
             searches += 1
-            edge = _wide_match(nodes, est, k, j, params, lp)
-            if edge is not None:
+            matched = _wide_match(nodes, est, k, j, params, lp)
+            if matched is not None:
                 matches += 1
-                matched = compose(est[edge.i], edge.z)
                 pending = [q for q in pending if k - q.k <= lp.confirm_nodes]
                 if any(_consistent(q, k, matched, est, lp) for q in pending):
                     # Correct this node's estimate and all later ones, then retry k narrowly.
@@ -276,7 +281,7 @@ def search_loops(
                     wide += 1
                     last_narrow = k
                     continue
-                pending.append(_Pending(k, edge, matched))
+                pending.append(_Pending(k, matched))
         k += 1
     if progress is not None:
         progress(len(nodes), len(nodes), len(out))
@@ -325,7 +330,9 @@ def _match_to_submap(
         grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
     )
     step = max(params.resolution / 4.0, params.angular_step)
-    start, _ = correlative_search(fld, pts, poses[k], lp.linear_window, lp.angular_window, step, coarse=4)
+    # The search finds the basin on a sample of the points; the refinement uses them all.
+    start, _ = correlative_search(fld, subsample(pts, lp.search_points), poses[k],
+                                  lp.linear_window, lp.angular_window, step, coarse=4)
     match = refine(fld, pts, start, params.iterations, params.degenerate_ratio)
     if match.score < lp.min_score:
         return None, "score"
@@ -336,9 +343,9 @@ def _match_to_submap(
 
 def _wide_match(
     nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
-) -> Edge | None:
-    """Branch-and-bound match of node k within ±wide_distance / ±wide_angular_window of its estimate
-    against node j's submap; None unless found, unambiguous in the window and well-posed."""
+) -> np.ndarray | None:
+    """Node k's pose by a branch-and-bound match within ±wide_distance / ±wide_angular_window of its
+    estimate against node j's submap; None unless found, unambiguous in the window and well-posed."""
     pts = nodes[k].points.astype(float)
     if len(pts) < params.min_points:
         return None
@@ -356,7 +363,7 @@ def _wide_match(
     res = GlobalMatcher(scan_map, gp).match(pts, poses[k], lp.wide_distance, lp.wide_angular_window)
     if not res.ok or res.degenerate:
         return None
-    return Edge(j, k, relative(poses[j], res.pose), _WIDE_INFO, loop=True)
+    return res.pose
 
 
 def optimise_with_loops(

@@ -27,7 +27,7 @@ from pipeline.slam.frontend import ScanMatchingSlam, ScanResult, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.posegraph import Node, optimise_with_loop_stats
 from pipeline.slam.scan import ScanPoints, deskew, scan_points, voxel_filter
-from pipeline.slam.se2 import compose, interpolate, relative
+from pipeline.slam.se2 import Interpolator, compose, interpolate, relative
 from pipeline.trajectory import NS_PER_S, Trajectory
 
 SCAN_TOPIC = "/scan"
@@ -321,12 +321,12 @@ def _odometry_lookup(odom: Trajectory | None) -> Callable[[np.ndarray], np.ndarr
     """odom → base_link at given times (s), interpolated; None without odometry."""
     if odom is None:
         return None
-    t = (odom.stamps - odom.stamps[0]) / NS_PER_S
     base = odom.stamps[0] / NS_PER_S
-    poses = np.column_stack([odom.x, odom.y, odom.yaw])
+    t = (odom.stamps - odom.stamps[0]) / NS_PER_S
+    lookup = Interpolator(t, np.column_stack([odom.x, odom.y, odom.yaw]))
 
     def pose_at(times: np.ndarray) -> np.ndarray:
-        return interpolate(t, poses, np.asarray(times) - base)
+        return lookup(np.asarray(times) - base)
 
     return pose_at
 

@@ -54,15 +54,22 @@ def interpolate(times: np.ndarray, poses: np.ndarray, at: np.ndarray) -> np.ndar
         poses: (n, 3) poses at those times.
         at: query times (m,).
     """
-    times = np.asarray(times, dtype=float)
-    poses = np.asarray(poses, dtype=float)
-    at = np.atleast_1d(np.asarray(at, dtype=float))
-    if len(times) == 1:
-        return np.repeat(poses[:1], len(at), axis=0)
-    yaw = np.unwrap(poses[:, 2])
-    out = np.stack(
-        [np.interp(at, times, poses[:, 0]), np.interp(at, times, poses[:, 1]), np.interp(at, times, yaw)],
-        axis=-1,
-    )
-    out[:, 2] = wrap(out[:, 2])
-    return out
+    return Interpolator(times, poses)(at)
+
+
+class Interpolator:
+    """`interpolate` over fixed samples, queried many times (the yaw is unwrapped once)."""
+
+    def __init__(self, times: np.ndarray, poses: np.ndarray) -> None:
+        self.times = np.asarray(times, dtype=float)
+        self.poses = np.asarray(poses, dtype=float).copy()
+        if len(self.times) > 1:
+            self.poses[:, 2] = np.unwrap(self.poses[:, 2])
+
+    def __call__(self, at: np.ndarray) -> np.ndarray:
+        at = np.atleast_1d(np.asarray(at, dtype=float))
+        if len(self.times) == 1:
+            return np.repeat(self.poses[:1], len(at), axis=0)
+        out = np.stack([np.interp(at, self.times, self.poses[:, c]) for c in range(3)], axis=-1)
+        out[:, 2] = wrap(out[:, 2])
+        return out

@@ -153,5 +153,6 @@ def test_progress_on_a_terminal_rewrites_one_line() -> None:
     progress.close()
     text = out.getvalue()
     assert text.count("\r") == 101 + 1  # 0 … 100 %, then the loop search
-    assert text.endswith("\rslam: loop search 50 % (50/100 keyframes, 7 loops closed)\x1b[K\n")
-    assert "\rslam: 40 % (480/1,200 scans)\x1b[K" in text
+    assert text.endswith("\rslam: loop search 50 % (50/100 keyframes, 7 loops closed)\n")
+    assert "\rslam: 40 % (480/1,200 scans)\r" in text
+    assert "\rslam: 100 % (1,200/1,200 scans)\r" in text and "\x1b" not in text

@@ -277,6 +277,7 @@ class _Progress:
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
         self.last: tuple[str, int] = ("", -1)  # phase and the percent (tty) or tenth reported last
         self.dirty = False
+        self.width = 0
 
     def __call__(self, phase: str, done: int, total: int, loops: int) -> None:
         pct = 100 * done // max(total, 1)
@@ -288,8 +289,9 @@ class _Progress:
         label = "slam:" if phase == "scans" else f"slam: {phase}"
         extra = f", {loops:,} loops closed" if phase != "scans" else ""
         line = f"{label} {pct} % ({what}{extra})"
-        if self.tty:
-            print(f"\r{line}\x1b[K", end="", file=self.stream, flush=True)
+        if self.tty:  # padded over the previous line (no escape sequences)
+            print(f"\r{line.ljust(self.width)}", end="", file=self.stream, flush=True)
+            self.width = len(line)
             self.dirty = True
         else:
             print(line, file=self.stream, flush=True)

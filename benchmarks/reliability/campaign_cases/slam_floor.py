@@ -42,10 +42,10 @@ def cases(ws: Workspace) -> list[Case]:
     bag = ws.bag
     out = ws.path("slam_floor/out")
     return [
-        Case("slam_floor/both_switches", ["slam", str(bag), "--loop-closure", "--no-loop-closure",
+        Case("both_switches", ["slam", str(bag), "--loop-closure", "--no-loop-closure",
                                           "--out", str(ws.path("slam_floor/never"))]),
-        Case("slam_floor/default_room_progress", ["slam", str(bag), "--out", str(out / "a"), "--json"],
+        Case("default_room_progress", ["slam", str(bag), "--out", str(out / "a"), "--json"],
              expect="ok", outputs=[out / "a"], check=_default_room),
-        Case("slam_floor/forced_on", ["slam", str(bag), "--loop-closure", "--out", str(out / "b"), "--json"],
+        Case("forced_on", ["slam", str(bag), "--loop-closure", "--out", str(out / "b"), "--json"],
              expect="ok", outputs=[out / "b"], check=_forced),
     ]

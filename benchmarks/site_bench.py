@@ -37,6 +37,7 @@ if str(ROOT) not in sys.path:
 
 from pipeline import bagread  # noqa: E402
 from pipeline.slam.se2 import compose, inverse, wrap  # noqa: E402
+from pipeline.trajectory import Trajectory  # noqa: E402
 
 OFFICE = ROOT / "robot" / "sim" / "worlds" / "office.toml"
 # (x, y, yaw°) in the world: the office's own start, the west end, the middle of the north side.
@@ -97,11 +98,10 @@ def site_truth(bag: Path, stamps: np.ndarray) -> np.ndarray:
     return compose(inverse(site_in_world())[None, :], np.column_stack([g.x, g.y, g.yaw]))
 
 
-def true_start(bag: Path) -> np.ndarray:
-    """(3,) the session's true pose at its first ground-truth stamp, in the site frame."""
-    with bagread.open_bag(bag) as b:
-        t0 = bagread.read_ground_truth(b).stamps[:1]
-    return site_truth(bag, t0)[0]
+def true_start(bag: Path, trajectory: Trajectory) -> np.ndarray:
+    """(3,) the session's true pose at its first scan (its trajectory's first stamp: the pose
+    `slam --site` localizes), in the site frame."""
+    return site_truth(bag, trajectory.stamps[:1])[0]
 
 
 def _cli_json(argv: list[str]) -> dict:
@@ -115,30 +115,35 @@ def _cli_json(argv: list[str]) -> dict:
     return json.loads(buf.getvalue())
 
 
-def measure(bags: dict[str, Path], site: Path, quality: str, loop_closure: bool) -> list[dict]:
-    """Run slam --site for each session, export --site, and measure every session."""
-    import pandas as pd
-
-    from pipeline import site as sitemod
-
+def put_into_site(bags: dict[str, Path], site: Path, quality: str, loop_closure: bool) -> list[dict]:
+    """`slam --site` for each session (in order), then `export --site`: one row per session."""
     rows = []
     for name, bag in bags.items():
         cpu0 = time.process_time()
         argv = ["slam", str(bag), "--site", str(site), "--floor", "0", "--quality", quality, "--json"]
         summary = _cli_json(argv + (["--loop-closure"] if loop_closure else []))
         rows.append({"session": name, "slam_cpu_s": time.process_time() - cpu0, "summary": summary})
-    export = _cli_json(["export", "--site", str(site), "--floor", "0", "--json"])
-    labels = pd.read_csv(export["files"]["rows"])
+    _cli_json(["export", "--site", str(site), "--floor", "0", "--json"])
+    return rows
+
+
+def measure(bags: dict[str, Path], site: Path, rows: list[dict]) -> list[dict]:
+    """Each session's start pose, trajectory and exported labels against the truth in the site frame."""
+    import pandas as pd
+
+    from pipeline import site as sitemod
+
     s = sitemod.open_site(site)
+    labels = pd.read_csv(s.exports(0)[0].with_suffix(".rows.csv"))
     for row in rows:
         name, bag = row["session"], bags[row["session"]]
         loc = row["summary"]["localization"]
-        truth0 = true_start(bag)
+        traj = s.session(0, name).trajectory()
+        truth0 = true_start(bag, traj)
         if loc["method"] != "first map":
             x, y, yaw_deg = loc["pose"]
             row["start_err_cm"] = 100 * math.hypot(x - truth0[0], y - truth0[1])
             row["start_err_deg"] = abs(math.degrees(wrap(math.radians(yaw_deg) - truth0[2])))
-        traj = s.session(0, name).trajectory()
         t = site_truth(bag, traj.stamps)
         e = np.hypot(traj.x - t[:, 0], traj.y - t[:, 1])
         row["traj_mean_cm"], row["traj_max_cm"] = 100 * e.mean(), 100 * e.max()
@@ -192,7 +197,8 @@ def main() -> int:
         bags = simulate_sessions(work / "bags", durations, extra)
         sim_cpu = time.process_time() - cpu0
         _cli_json(["site", "init", str(work / "site"), "--name", "office", "--json"])
-        rows = measure(bags, work / "site", args.quality, args.loop_closure)
+        placed = put_into_site(bags, work / "site", args.quality, args.loop_closure)
+        rows = measure(bags, work / "site", placed)
         print(f"sessions {durations} s, quality {args.quality}, loop closure "
               f"{args.loop_closure}, later day {args.later_day}; simulation CPU {sim_cpu:.1f} s")
         print_table(rows)

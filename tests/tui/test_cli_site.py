@@ -84,18 +84,19 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
         summaries[name] = json.loads(out)
         assert (bag / "metadata.yaml").is_file()  # copied, never moved or deleted
     assert summaries["mon"]["localization"]["method"] == "first map"
-    for name in ("tue", "wed"):
-        loc = summaries[name]["localization"]
-        assert loc["method"] == "global" and loc["status"].startswith("ok:"), loc
-        truth = true_start(bags[name])  # the global localization vs the true start in the site frame
-        x, y, yaw_deg = loc["pose"]
-        assert math.hypot(x - truth[0], y - truth[1]) < 0.05
-        assert abs(math.degrees(wrap(math.radians(yaw_deg) - truth[2]))) < 1.0
-        assert summaries[name]["map_cells_added"] >= 0
-    # Every session's stored trajectory and every exported label, against the truth in the site frame.
     s = sitemod.open_site(site)
     trajectories = s.floor_trajectories(0)
     assert sorted(trajectories) == sorted(STARTS)
+    for name in ("tue", "wed"):
+        loc = summaries[name]["localization"]
+        assert loc["method"] == "global" and loc["status"].startswith("ok:"), loc
+        # The global localization against the floor map vs the true pose at the first scan.
+        truth = true_start(bags[name], trajectories[name])
+        x, y, yaw_deg = loc["pose"]
+        assert math.hypot(x - truth[0], y - truth[1]) < 0.03
+        assert abs(math.degrees(wrap(math.radians(yaw_deg) - truth[2]))) < 0.5
+        assert summaries[name]["map_cells_added"] >= 0
+    # Every session's stored trajectory and every exported label, against the truth in the site frame.
     for name, traj in trajectories.items():
         truth = site_truth(bags[name], traj.stamps)
         assert np.hypot(traj.x - truth[:, 0], traj.y - truth[:, 1]).mean() < 0.05, name
@@ -137,10 +138,10 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
     assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(
         0.05 if quality == "live" else 0.04)
     # The operator's pose instead of the search: the same session again, started where it truly was.
-    x, y, yaw = true_start(bags["tue"])
+    x, y, yaw = true_start(bags["tue"], trajectories["tue"])
+    pose = [f"{x:.4f}", f"{y:.4f}", f"{math.degrees(yaw):.3f}"]  # "-135.773": a number, not an option
     code, out, err = run(capsys, "slam", str(bags["tue"]), "--site", str(site), "--floor", "0", "--session",
-                         "tue-again", "--initial-pose", str(x), str(y), str(math.degrees(yaw)), "--quality",
-                         quality, "--json")
+                         "tue-again", "--initial-pose", *pose, "--quality", quality, "--json")
     assert code == 0, err
     assert json.loads(out)["localization"]["method"] == "given"
     again = s.session(0, "tue-again").trajectory()

@@ -10,7 +10,6 @@ frame of the floor.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,9 +21,10 @@ from pipeline.slam.global_match import GlobalMatcher, GlobalParams, Localization
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.offline import (
     OfflineResult,
+    Progress,
+    _odometry_lookup,
     iter_scans,
     laser_mount_of,
-    odom_lookup,
     odometry_of,
     run_slam,
 )
@@ -91,7 +91,7 @@ def localize_start(bag_path: str, scan_map: ScanMap, topic: str = "/scan", tries
         odom = odometry_of(bag)[0] if use_odometry else None
         first = next((m.msg.header.frame_id.lstrip("/") for m in bag.messages([topic])), "")
         mount, _ = laser_mount_of(bag, first)
-        pose_at = None if odom is None else odom_lookup(odom)
+        pose_at = _odometry_lookup(odom)  # None without odometry
         ref0: float | None = None
         for k, (stamp, _frame, sp) in enumerate(iter_scans(bag, topic, matcher.params.max_range)):
             if k >= (tries if pose_at is not None else 1):
@@ -116,8 +116,9 @@ def localize_start(bag_path: str, scan_map: ScanMap, topic: str = "/scan", tries
 
 
 def slam_in_site(bag_path: str, start: StartPose, floor_grid: OccupancyGrid | None,
-                 params: SlamParams | None = None, loop_closure: bool = False, use_odometry: bool = True,
-                 topic: str = "/scan", progress: Callable[[int, int], None] | None = None) -> OfflineResult:
+                 params: SlamParams | None = None, loop_closure: bool | None = None,
+                 use_odometry: bool = True, topic: str = "/scan",
+                 progress: Progress | None = None) -> OfflineResult:
     """SLAM over the bag from `start`, tracking against a copy of the floor map (None: the first
     session, whose own map will become the floor map). The result's trajectory is in the site
     frame; its grid holds the floor map plus what the session saw (or only the latter after a

@@ -140,11 +140,11 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
+    # path to a world TOML; "" = the packaged office
+    world: str = setting("", Text(empty_ok=True, what='a world TOML path ("" = the packaged office)'))
     # where odometry (and the live map) starts: "world" = at the true start pose (map = world
     # frame); "start" = at (0, 0, 0) wherever the robot stands, as on a real robot (docs/sites.md)
     odom_origin: str = setting("world", Choice(("world", "start")))
-    # path to a world TOML; "" = the packaged office
-    world: str = setting("", Text(empty_ok=True, what='a world TOML path ("" = the packaged office)'))
     seed: int = setting(1, Integer(0, 2**63 - 1))
     realtime: bool = setting(True, Flag())  # TUI: real time; `simulate`: as fast as possible
 

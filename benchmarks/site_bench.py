@@ -62,18 +62,18 @@ def later_day_supported() -> bool:
     return {"people", "furniture_shift_m", "furniture_seed"} <= set(SimConfig.__dataclass_fields__)
 
 
-def simulate_sessions(work: Path, durations: dict[str, float],
-                      extra_config: dict[str, str] | None = None) -> dict[str, Path]:
-    """One `wifi-survey simulate` bag per start pose of STARTS (seeds 1, 2, 3), odometry starting
-    at (0, 0, 0) where the robot stands; `extra_config`: more [sim] lines per session."""
+def simulate_sessions(work: Path, durations: dict[str, float], extra_config: dict[str, str] | None = None,
+                      starts: dict[str, tuple[float, float, float]] = STARTS) -> dict[str, Path]:
+    """One `wifi-survey simulate` bag per start pose (seeds 1, 2, 3, …), odometry starting at
+    (0, 0, 0) where the robot stands; `extra_config`: more [sim] lines per session."""
     from tui.cli import main
 
     work.mkdir(parents=True, exist_ok=True)
     out: dict[str, Path] = {}
-    for seed, name in enumerate(STARTS, start=1):
+    for seed, name in enumerate(starts, start=1):
         cfg = work / f"{name}.cfg.toml"
         cfg.write_text(f'[sim]\nodom_origin = "start"\n{(extra_config or {}).get(name, "")}')
-        world = world_starting_at(work / f"{name}.world.toml", *STARTS[name])
+        world = world_starting_at(work / f"{name}.world.toml", *starts[name])
         argv = ["--config", str(cfg), "simulate", "--duration", str(durations[name]), "--seed", str(seed),
                 "--world", str(world), "--out", str(work / name), "--json"]
         with redirect_stdout(StringIO()):
@@ -84,24 +84,26 @@ def simulate_sessions(work: Path, durations: dict[str, float],
     return out
 
 
-def site_in_world() -> np.ndarray:
-    """The site frame in the world: the first session's true start pose."""
-    x, y, yaw = STARTS["mon"]
-    return np.array([x, y, math.radians(yaw)])
+def site_origin(first_bag: Path) -> np.ndarray:
+    """The site frame in the world: the first session's true pose where its odometry started
+    (its first ground-truth pose)."""
+    with bagread.open_bag(first_bag) as b:
+        gt = bagread.read_ground_truth(b)
+    return np.array([gt.x[0], gt.y[0], gt.yaw[0]])
 
 
-def site_truth(bag: Path, stamps: np.ndarray) -> np.ndarray:
-    """(n, 3) true poses of a session at `stamps` (ns) in the site frame."""
+def site_truth(bag: Path, stamps: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(n, 3) true poses of a session at `stamps` (ns) in the site frame (`site_origin`)."""
     with bagread.open_bag(bag) as b:
         gt = bagread.read_ground_truth(b)
     g = gt.interpolate(np.asarray(stamps, dtype=np.int64))
-    return compose(inverse(site_in_world())[None, :], np.column_stack([g.x, g.y, g.yaw]))
+    return compose(inverse(origin)[None, :], np.column_stack([g.x, g.y, g.yaw]))
 
 
-def true_start(bag: Path, trajectory: Trajectory) -> np.ndarray:
+def true_start(bag: Path, trajectory: Trajectory, origin: np.ndarray) -> np.ndarray:
     """(3,) the session's true pose at its first scan (its trajectory's first stamp: the pose
     `slam --site` localizes), in the site frame."""
-    return site_truth(bag, trajectory.stamps[:1])[0]
+    return site_truth(bag, trajectory.stamps[:1], origin)[0]
 
 
 def _cli_json(argv: list[str]) -> dict:
@@ -135,20 +137,21 @@ def measure(bags: dict[str, Path], site: Path, rows: list[dict]) -> list[dict]:
 
     s = sitemod.open_site(site)
     labels = pd.read_csv(s.exports(0)[0].with_suffix(".rows.csv"))
+    origin = site_origin(bags[rows[0]["session"]])
     for row in rows:
         name, bag = row["session"], bags[row["session"]]
         loc = row["summary"]["localization"]
         traj = s.session(0, name).trajectory()
-        truth0 = true_start(bag, traj)
+        truth0 = true_start(bag, traj, origin)
         if loc["method"] != "first map":
             x, y, yaw_deg = loc["pose"]
             row["start_err_cm"] = 100 * math.hypot(x - truth0[0], y - truth0[1])
             row["start_err_deg"] = abs(math.degrees(wrap(math.radians(yaw_deg) - truth0[2])))
-        t = site_truth(bag, traj.stamps)
+        t = site_truth(bag, traj.stamps, origin)
         e = np.hypot(traj.x - t[:, 0], traj.y - t[:, 1])
         row["traj_mean_cm"], row["traj_max_cm"] = 100 * e.mean(), 100 * e.max()
         part = labels[labels["session"] == name]
-        t = site_truth(bag, part["t_ns"].to_numpy(np.int64))
+        t = site_truth(bag, part["t_ns"].to_numpy(np.int64), origin)
         e = np.hypot(part["x"].to_numpy() - t[:, 0], part["y"].to_numpy() - t[:, 1])
         row["labels"] = len(part)
         row["label_mean_cm"], row["label_p95_cm"] = 100 * e.mean(), 100 * np.percentile(e, 95)

@@ -19,9 +19,9 @@ import pytest
 
 from benchmarks.site_bench import (
     LATER_DAY,
-    STARTS,
     later_day_supported,
     simulate_sessions,
+    site_origin,
     site_truth,
     true_start,
 )
@@ -30,9 +30,13 @@ from pipeline import site as sitemod
 from pipeline.slam.se2 import wrap
 from tui.cli import main
 
-# The first session maps the floor (long enough to see the room from a few places), the others
-# only need to be localized on it and survey a little: simulated seconds per session.
+# The first session maps the floor, the others only need to be localized on it and survey a
+# little (simulated seconds). Short enough for the default suite, so the first session starts in
+# the middle of the room and the others 1 m either side of it, turned by 135° and 90°: the
+# farther starts (2 m from the west wall, the north side) are the slow variant's, whose first
+# session has 120 s to map the room.
 DURATIONS = {"mon": 24.0, "tue": 6.0, "wed": 6.0}
+FAST_STARTS = {"mon": (5.0, 2.0, 180.0), "tue": (4.0, 2.0, 45.0), "wed": (6.0, 2.0, -90.0)}
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -43,7 +47,7 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
 
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    return simulate_sessions(tmp_path_factory.mktemp("site_bags"), DURATIONS)
+    return simulate_sessions(tmp_path_factory.mktemp("site_bags"), DURATIONS, starts=FAST_STARTS)
 
 
 def test_odometry_starts_at_zero_in_each_session(bags):
@@ -52,12 +56,12 @@ def test_odometry_starts_at_zero_in_each_session(bags):
             odom = bagread.read_trajectory(b, "odom")
             gt = bagread.read_ground_truth(b)
         assert abs(odom.x[0]) < 0.01 and abs(odom.y[0]) < 0.01 and abs(odom.yaw[0]) < 0.01
-        x, y, yaw = STARTS[name]  # while the truth starts where the world file puts the robot
+        x, y, yaw = FAST_STARTS[name]  # while the truth starts where the world file puts the robot
         assert math.hypot(gt.x[0] - x, gt.y[0] - y) < 0.02 and abs(wrap(gt.yaw[0] - math.radians(yaw))) < 0.02
 
 
 def test_three_sessions_into_one_site_frame_merged_trained_and_evaluated(bags, tmp_path, capsys):
-    site_flow(bags, tmp_path, capsys, "live")
+    site_flow(bags, tmp_path, capsys, "live")  # fast: live quality (5 cm cells)
 
 
 @pytest.mark.slow
@@ -85,29 +89,30 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
         assert (bag / "metadata.yaml").is_file()  # copied, never moved or deleted
     assert summaries["mon"]["localization"]["method"] == "first map"
     s = sitemod.open_site(site)
+    origin = site_origin(bags["mon"])  # the site frame: where mon's odometry started
     trajectories = s.floor_trajectories(0)
-    assert sorted(trajectories) == sorted(STARTS)
+    assert sorted(trajectories) == sorted(bags)
     for name in ("tue", "wed"):
         loc = summaries[name]["localization"]
         assert loc["method"] == "global" and loc["status"].startswith("ok:"), loc
         # The global localization against the floor map vs the true pose at the first scan.
-        truth = true_start(bags[name], trajectories[name])
+        truth = true_start(bags[name], trajectories[name], origin)
         x, y, yaw_deg = loc["pose"]
         assert math.hypot(x - truth[0], y - truth[1]) < 0.03
         assert abs(math.degrees(wrap(math.radians(yaw_deg) - truth[2]))) < 0.5
         assert summaries[name]["map_cells_added"] >= 0
     # Every session's stored trajectory and every exported label, against the truth in the site frame.
     for name, traj in trajectories.items():
-        truth = site_truth(bags[name], traj.stamps)
+        truth = site_truth(bags[name], traj.stamps, origin)
         assert np.hypot(traj.x - truth[:, 0], traj.y - truth[:, 1]).mean() < 0.05, name
     code, out, err = run(capsys, "export", "--site", str(site), "--floor", "0", "--json")
     assert code == 0, err
     csv = site / "floors" / "0" / "exports" / "floor0.csv"
     rows = pd.read_csv(csv.with_suffix(".rows.csv"))
     labels = pd.read_csv(csv)
-    assert sorted(rows["session"].unique()) == sorted(STARTS) and len(rows) == len(labels)
+    assert sorted(rows["session"].unique()) == sorted(bags) and len(rows) == len(labels)
     for name, part in rows.groupby("session"):
-        truth = site_truth(bags[name], part["t_ns"].to_numpy(np.int64))
+        truth = site_truth(bags[name], part["t_ns"].to_numpy(np.int64), origin)
         err_m = np.hypot(part["x"] - truth[:, 0], part["y"] - truth[:, 1])
         assert err_m.mean() < 0.05, (name, err_m.mean())
         np.testing.assert_allclose(labels.loc[part.index, "X_Pos"], part["x"], atol=1e-4)
@@ -133,19 +138,19 @@ def site_flow(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixtu
     assert code == 0, err
     shown = json.loads(out)
     floor = shown["floors"][0]
-    assert [x["name"] for x in floor["sessions"]] == sorted(STARTS)
+    assert [x["name"] for x in floor["sessions"]] == sorted(bags)
     assert all(x["pose_source"] == "slam" and x["wifi_scans"] >= 5 for x in floor["sessions"])
     assert floor["exports"] == [str(csv)] and floor["map"]["resolution"] == pytest.approx(
         0.05 if quality == "live" else 0.04)
     # The operator's pose instead of the search: the same session again, started where it truly was.
-    x, y, yaw = true_start(bags["tue"], trajectories["tue"])
+    x, y, yaw = true_start(bags["tue"], trajectories["tue"], origin)
     pose = [f"{x:.4f}", f"{y:.4f}", f"{math.degrees(yaw):.3f}"]  # "-135.773": a number, not an option
     code, out, err = run(capsys, "slam", str(bags["tue"]), "--site", str(site), "--floor", "0", "--session",
                          "tue-again", "--initial-pose", *pose, "--quality", quality, "--json")
     assert code == 0, err
     assert json.loads(out)["localization"]["method"] == "given"
     again = s.session(0, "tue-again").trajectory()
-    truth = site_truth(bags["tue"], again.stamps)
+    truth = site_truth(bags["tue"], again.stamps, origin)
     assert np.hypot(again.x - truth[:, 0], again.y - truth[:, 1]).mean() < 0.05
 
 

@@ -28,6 +28,7 @@ import os
 import re
 import shutil
 import sys
+import zipfile
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -334,7 +335,7 @@ def load_floor_grid(site: Site, floor: int) -> OccupancyGrid | None:
     try:
         with np.load(path, allow_pickle=False) as data:
             return grid_from_arrays(data, str(path))
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # a damaged or foreign file
         raise InputError(f"{path}: cannot read the floor map ({_one_line(exc)})") from None
 
 

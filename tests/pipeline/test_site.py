@@ -116,6 +116,19 @@ def test_floor_map_round_trip_is_exact_and_readable_by_map_server_tools(tmp_path
     assert site.floor_paths(2).map_png.stat().st_size > 5000
 
 
+@pytest.mark.parametrize("content", [b"", b"PK\x03\x04 not a zip", b"\x93NUMPY garbage"])
+def test_damaged_floor_map_is_one_line(tmp_path, content):
+    site = sitemod.create_site(tmp_path / "s")
+    fp = site.floor_paths(0)
+    fp.root.mkdir(parents=True)
+    fp.map_npz.write_bytes(content)
+    with pytest.raises(InputError, match=r"cannot read the floor map|not a wifi-survey occupancy grid"):
+        sitemod.load_floor_grid(site, 0)
+    np.savez(fp.map_npz, log=np.zeros((2, 2)))  # an npz, but not ours
+    with pytest.raises(InputError, match="not a wifi-survey occupancy grid"):
+        sitemod.load_floor_grid(site, 0)
+
+
 def test_floor_map_localizes_a_scan(tmp_path):
     site = sitemod.create_site(tmp_path / "s")
     sitemod.save_floor_map(site, 0, _room_grid())

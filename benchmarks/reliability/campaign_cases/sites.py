@@ -10,7 +10,8 @@ Regression tests: tests/pipeline/test_site.py, tests/tui/test_cli_site.py.
    nothing · 17. a bag found nowhere on the floor map → the line names --initial-pose, nothing
    registered, the bag untouched · 18. `slam --site` of a first bag → registered with its
    trajectory, the floor map written, the source bag unchanged · 19. `export --site` of a
-   session without a site-frame trajectory → refused
+   session without a site-frame trajectory → refused · 20. `site show` / 21. `slam --site` of a
+   floor whose map.npz is damaged (was: an internal BadZipFile error)
 """
 
 from __future__ import annotations
@@ -99,6 +100,9 @@ def cases(ws: Workspace) -> list[Case]:
     (attic / "floors" / "attic").mkdir()
     elsewhere = _site(root, "elsewhere")  # a floor map of another room: the office scan fits nowhere
     save_floor_map(open_site(elsewhere), 0, _small_room_map())
+    damaged = _site(root, "damaged")  # a floor map that is not a whole zip
+    (damaged / "floors" / "0").mkdir(parents=True)
+    (damaged / "floors" / "0" / "map.npz").write_bytes(b"PK\x03\x04 cut short")
     first = root / "first"
     nosidecar = _site(root, "nosidecar")
     register_session(open_site(nosidecar), 0, bag)
@@ -136,5 +140,8 @@ def cases(ws: Workspace) -> list[Case]:
         Case("slam_site_first_map", ["slam", str(bag), "--site", str(first), "--floor", "0", "--quality",
                                      "live", "--json"], expect="ok", outputs=[first], setup=fresh_first,
              check=_first_session(first)),
+        Case("site_show_damaged_map", ["site", "show", str(damaged)]),
+        Case("slam_site_damaged_map", ["slam", str(bag), "--site", str(damaged), "--floor", "0"],
+             check=_no_sessions(damaged)),
         Case("export_site_session_without_trajectory", ["export", "--site", str(nosidecar), "--floor", "0"]),
     ]

@@ -37,6 +37,7 @@ if str(ROOT) not in sys.path:
 
 from pipeline import bagread  # noqa: E402
 from pipeline.slam.se2 import compose, inverse, wrap  # noqa: E402
+from pipeline.trajectory import Trajectory  # noqa: E402
 
 OFFICE = ROOT / "robot" / "sim" / "worlds" / "office.toml"
 # (x, y, yaw°) in the world: the office's own start, the west end, the middle of the north side.
@@ -61,18 +62,18 @@ def later_day_supported() -> bool:
     return {"people", "furniture_shift_m", "furniture_seed"} <= set(SimConfig.__dataclass_fields__)
 
 
-def simulate_sessions(work: Path, durations: dict[str, float],
-                      extra_config: dict[str, str] | None = None) -> dict[str, Path]:
-    """One `wifi-survey simulate` bag per start pose of STARTS (seeds 1, 2, 3), odometry starting
-    at (0, 0, 0) where the robot stands; `extra_config`: more [sim] lines per session."""
+def simulate_sessions(work: Path, durations: dict[str, float], extra_config: dict[str, str] | None = None,
+                      starts: dict[str, tuple[float, float, float]] = STARTS) -> dict[str, Path]:
+    """One `wifi-survey simulate` bag per start pose (seeds 1, 2, 3, …), odometry starting at
+    (0, 0, 0) where the robot stands; `extra_config`: more [sim] lines per session."""
     from tui.cli import main
 
     work.mkdir(parents=True, exist_ok=True)
     out: dict[str, Path] = {}
-    for seed, name in enumerate(STARTS, start=1):
+    for seed, name in enumerate(starts, start=1):
         cfg = work / f"{name}.cfg.toml"
         cfg.write_text(f'[sim]\nodom_origin = "start"\n{(extra_config or {}).get(name, "")}')
-        world = world_starting_at(work / f"{name}.world.toml", *STARTS[name])
+        world = world_starting_at(work / f"{name}.world.toml", *starts[name])
         argv = ["--config", str(cfg), "simulate", "--duration", str(durations[name]), "--seed", str(seed),
                 "--world", str(world), "--out", str(work / name), "--json"]
         with redirect_stdout(StringIO()):
@@ -83,25 +84,26 @@ def simulate_sessions(work: Path, durations: dict[str, float],
     return out
 
 
-def site_in_world() -> np.ndarray:
-    """The site frame in the world: the first session's true start pose."""
-    x, y, yaw = STARTS["mon"]
-    return np.array([x, y, math.radians(yaw)])
+def site_origin(first_bag: Path) -> np.ndarray:
+    """The site frame in the world: the first session's true pose where its odometry started
+    (its first ground-truth pose)."""
+    with bagread.open_bag(first_bag) as b:
+        gt = bagread.read_ground_truth(b)
+    return np.array([gt.x[0], gt.y[0], gt.yaw[0]])
 
 
-def site_truth(bag: Path, stamps: np.ndarray) -> np.ndarray:
-    """(n, 3) true poses of a session at `stamps` (ns) in the site frame."""
+def site_truth(bag: Path, stamps: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(n, 3) true poses of a session at `stamps` (ns) in the site frame (`site_origin`)."""
     with bagread.open_bag(bag) as b:
         gt = bagread.read_ground_truth(b)
     g = gt.interpolate(np.asarray(stamps, dtype=np.int64))
-    return compose(inverse(site_in_world())[None, :], np.column_stack([g.x, g.y, g.yaw]))
+    return compose(inverse(origin)[None, :], np.column_stack([g.x, g.y, g.yaw]))
 
 
-def true_start(bag: Path) -> np.ndarray:
-    """(3,) the session's true pose at its first ground-truth stamp, in the site frame."""
-    with bagread.open_bag(bag) as b:
-        t0 = bagread.read_ground_truth(b).stamps[:1]
-    return site_truth(bag, t0)[0]
+def true_start(bag: Path, trajectory: Trajectory, origin: np.ndarray) -> np.ndarray:
+    """(3,) the session's true pose at its first scan (its trajectory's first stamp: the pose
+    `slam --site` localizes), in the site frame."""
+    return site_truth(bag, trajectory.stamps[:1], origin)[0]
 
 
 def _cli_json(argv: list[str]) -> dict:
@@ -115,35 +117,41 @@ def _cli_json(argv: list[str]) -> dict:
     return json.loads(buf.getvalue())
 
 
-def measure(bags: dict[str, Path], site: Path, quality: str, loop_closure: bool) -> list[dict]:
-    """Run slam --site for each session, export --site, and measure every session."""
-    import pandas as pd
-
-    from pipeline import site as sitemod
-
+def put_into_site(bags: dict[str, Path], site: Path, quality: str, loop_closure: bool) -> list[dict]:
+    """`slam --site` for each session (in order), then `export --site`: one row per session."""
     rows = []
     for name, bag in bags.items():
         cpu0 = time.process_time()
         argv = ["slam", str(bag), "--site", str(site), "--floor", "0", "--quality", quality, "--json"]
         summary = _cli_json(argv + (["--loop-closure"] if loop_closure else []))
         rows.append({"session": name, "slam_cpu_s": time.process_time() - cpu0, "summary": summary})
-    export = _cli_json(["export", "--site", str(site), "--floor", "0", "--json"])
-    labels = pd.read_csv(export["files"]["rows"])
+    _cli_json(["export", "--site", str(site), "--floor", "0", "--json"])
+    return rows
+
+
+def measure(bags: dict[str, Path], site: Path, rows: list[dict]) -> list[dict]:
+    """Each session's start pose, trajectory and exported labels against the truth in the site frame."""
+    import pandas as pd
+
+    from pipeline import site as sitemod
+
     s = sitemod.open_site(site)
+    labels = pd.read_csv(s.exports(0)[0].with_suffix(".rows.csv"))
+    origin = site_origin(bags[rows[0]["session"]])
     for row in rows:
         name, bag = row["session"], bags[row["session"]]
         loc = row["summary"]["localization"]
-        truth0 = true_start(bag)
+        traj = s.session(0, name).trajectory()
+        truth0 = true_start(bag, traj, origin)
         if loc["method"] != "first map":
             x, y, yaw_deg = loc["pose"]
             row["start_err_cm"] = 100 * math.hypot(x - truth0[0], y - truth0[1])
             row["start_err_deg"] = abs(math.degrees(wrap(math.radians(yaw_deg) - truth0[2])))
-        traj = s.session(0, name).trajectory()
-        t = site_truth(bag, traj.stamps)
+        t = site_truth(bag, traj.stamps, origin)
         e = np.hypot(traj.x - t[:, 0], traj.y - t[:, 1])
         row["traj_mean_cm"], row["traj_max_cm"] = 100 * e.mean(), 100 * e.max()
         part = labels[labels["session"] == name]
-        t = site_truth(bag, part["t_ns"].to_numpy(np.int64))
+        t = site_truth(bag, part["t_ns"].to_numpy(np.int64), origin)
         e = np.hypot(part["x"].to_numpy() - t[:, 0], part["y"].to_numpy() - t[:, 1])
         row["labels"] = len(part)
         row["label_mean_cm"], row["label_p95_cm"] = 100 * e.mean(), 100 * np.percentile(e, 95)
@@ -192,7 +200,8 @@ def main() -> int:
         bags = simulate_sessions(work / "bags", durations, extra)
         sim_cpu = time.process_time() - cpu0
         _cli_json(["site", "init", str(work / "site"), "--name", "office", "--json"])
-        rows = measure(bags, work / "site", args.quality, args.loop_closure)
+        placed = put_into_site(bags, work / "site", args.quality, args.loop_closure)
+        rows = measure(bags, work / "site", placed)
         print(f"sessions {durations} s, quality {args.quality}, loop closure "
               f"{args.loop_closure}, later day {args.later_day}; simulation CPU {sim_cpu:.1f} s")
         print_table(rows)

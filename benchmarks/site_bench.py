@@ -12,7 +12,7 @@ truth carried by the inverse of that session's true start pose.
 Prints per session: how it was placed (first map / global localization: score, ambiguity, the
 error of the found start pose), the error of its stored trajectory and of its exported labels
 in the site frame, and the CPU seconds of its `slam --site`. `--later-day`: the last session on a
-rearranged office with people walking (helper h15's [sim] settings; refused until they exist).
+rearranged office (furniture moved 0.3 m, seed 2) with people walking (`[sim] people`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from pipeline.trajectory import Trajectory  # noqa: E402
 OFFICE = ROOT / "robot" / "sim" / "worlds" / "office.toml"
 # (x, y, yaw°) in the world: the office's own start, the west end, the middle of the north side.
 STARTS = {"mon": (9.0, 2.0, 180.0), "tue": (2.0, 2.0, 45.0), "wed": (5.0, 3.3, -90.0)}
-LATER_DAY = "people = true\nfurniture_shift_m = 0.3\nfurniture_seed = 2\n"  # h15's [sim] settings
+LATER_DAY = "people = true\nfurniture_shift_m = 0.3\nfurniture_seed = 2\n"  # [sim]: a later day
 
 
 def world_starting_at(path: Path, x: float, y: float, yaw_deg: float) -> Path:
@@ -53,13 +53,6 @@ def world_starting_at(path: Path, x: float, y: float, yaw_deg: float) -> Path:
         raise SystemExit(f"{OFFICE}: no [start] x/y/yaw_deg block to move")
     path.write_text(text)
     return path
-
-
-def later_day_supported() -> bool:
-    """The simulator can move furniture and walk people (helper h15's [sim] settings)."""
-    from robot.config import SimConfig
-
-    return {"people", "furniture_shift_m", "furniture_seed"} <= set(SimConfig.__dataclass_fields__)
 
 
 def simulate_sessions(work: Path, durations: dict[str, float], extra_config: dict[str, str] | None = None,
@@ -185,13 +178,12 @@ def main() -> int:
                     metavar=("MON", "TUE", "WED"), help="simulated seconds per session")
     ap.add_argument("--quality", choices=("full", "live"), default="full")
     ap.add_argument("--loop-closure", action="store_true")
-    ap.add_argument("--later-day", action="store_true", help="the last session on another day (h15)")
+    ap.add_argument("--later-day", action="store_true",
+                    help="the last session on another day (moved furniture, people)")
     ap.add_argument("--keep", help="work in this directory and keep it")
     args = ap.parse_args()
     extra = {}
     if args.later_day:
-        if not later_day_supported():
-            raise SystemExit("--later-day needs the simulator's [sim] people/furniture settings (helper h15)")
         extra["wed"] = LATER_DAY
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="site_bench_"))
     try:

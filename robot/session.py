@@ -828,7 +828,7 @@ class SurveySession:
 
     def _on_lidar(self, scan: LaserScanData) -> None:
         self._latest_scan = self.feed.scan = scan
-        self.supervision.lidar_scan(scan.stamp_ns, scan.ranges)
+        self.supervision.lidar_scan(scan.stamp_ns)
         self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
         try:
             correction = self.estimator.update_scan(scan)
@@ -839,6 +839,9 @@ class SurveySession:
             if correction is not None:
                 self._map_to_odom = correction
             m2o = self._map_to_odom
+        matched = getattr(self.estimator, "last_pose", lambda: None)() if correction is not None else None
+        if matched is not None:  # the scan matcher's pose: the stuck rule's LiDAR test
+            self.supervision.lidar_pose(scan.stamp_ns, matched.x, matched.y)
         t = scan.stamp_ns
         self._record("/tf", t, lambda: rosmsg.tf_message(
             [rosmsg.planar_transform(t, schema.MAP_FRAME, schema.ODOM_FRAME, m2o)]))

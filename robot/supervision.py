@@ -13,8 +13,11 @@ stop, in this order:
 * low battery: the mean of the last `BATTERY_MEAN_S` of reports below `safety.battery_stop_v`
   (the mean, because the pack sags for a moment under a load step);
 * stuck: linear motion commanded for `safety.stuck_s` while the odometry moved less than a
-  quarter of it, or the LiDAR saw no motion (median range change between scans `stuck_s` apart
-  below LIDAR_STILL_M, i.e. noise: wheels slipping against an obstacle);
+  quarter of it, or the scan-matched pose did (`lidar_pose`: the LiDAR sees the robot stand
+  while its wheels slip against an obstacle). Raw range changes are no test: driving along a
+  corridor keeps every beam to its parallel walls at its range (the office's hallway stopped the
+  autopilot after 33 s that way); where the matcher cannot tell (a featureless corridor) it
+  follows the odometry and the rule stays quiet;
 * bounds: the pose more than `safety.bounds_margin_m` outside the operator's bounds polygon.
 
 A stop is a *hold*: it latches until `resume` (an explicit operator key, never the next presence
@@ -43,10 +46,9 @@ BATTERY_TREND_MIN_S = 30.0  # ... needing at least this much history
 RETURN_TIME_FACTOR = 1.5  # the way home is assumed to take 1.5 × path length / speed
 STUCK_MIN_CMD_MPS = 0.03  # slower commands are not "commanded motion"
 STUCK_MOVE_FRACTION = 0.25  # odometry must show at least this share of the commanded distance
-# "no LiDAR motion": median range change between scans stuck_s apart below this (the S2's range noise
-# gives ≈ 1.5 cm; a turn changes every beam, so turning never looks still)
-LIDAR_STILL_M = 0.03
-STILL_BEAM_STEP = 8  # every 8th beam (≈ 400 of the S2's 3200): the median is as robust, 8× cheaper
+# the scan-matched path is summed over poses this far apart: the matcher's mm jitter per scan
+# would add up to centimetres per second over every scan
+MATCHED_STEP_NS = NS_PER_S // 2
 
 
 def distance_outside(x: float, y: float, poly: Sequence[tuple[float, float]]) -> float:
@@ -58,15 +60,6 @@ def distance_outside(x: float, y: float, poly: Sequence[tuple[float, float]]) ->
     along = (x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]
     t = np.clip(along / np.maximum((d * d).sum(axis=1), 1e-18), 0, 1)
     return float(np.hypot(a[:, 0] + t * d[:, 0] - x, a[:, 1] + t * d[:, 1] - y).min())
-
-
-def range_change_m(a: np.ndarray, b: np.ndarray, step: int = 1) -> float:
-    """Median |a − b| over the beams finite in both scans, every `step`-th (inf: nothing comparable)."""
-    if a.shape != b.shape:
-        return math.inf
-    a, b = a[::step], b[::step]
-    ok = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
-    return float(np.median(np.abs(a[ok] - b[ok]))) if ok.any() else math.inf
 
 
 @dataclass(frozen=True)
@@ -101,8 +94,8 @@ class AutonomySupervisor:
         self._pad_released = False
         self._heartbeat_ns: int | None = None
         self._lidar_ns: int | None = None
-        self._scans: deque[tuple[int, np.ndarray]] = deque()
-        self._still_for: tuple[int | None, bool] = (None, False)  # (scan stamp, LiDAR still) cache
+        # (stamp, x, y, path length so far) of the scan-matched poses
+        self._matched: deque[tuple[int, float, float, float]] = deque()
         self._volts: deque[tuple[int, float]] = deque()
         self._volt_means: deque[tuple[float, float]] = deque()  # (t s, mean V) per second
         self._volt_bucket: list[float] = []
@@ -152,13 +145,23 @@ class AutonomySupervisor:
         return self.config.presence_timeout_s - (now_ns - self._presence_ns) / NS_PER_S
 
     # ------------------------------------------------------------ sensors
-    def lidar_scan(self, stamp_ns: int, ranges: np.ndarray) -> None:
+    def lidar_scan(self, stamp_ns: int) -> None:
         with self._lock:
             self._lidar_ns = stamp_ns
-            self._scans.append((stamp_ns, np.asarray(ranges, dtype=np.float32)))
+
+    def lidar_pose(self, stamp_ns: int, x: float, y: float) -> None:
+        """The pose the scan matcher found for the scan at `stamp_ns` (the stuck rule's LiDAR test)."""
+        with self._lock:
+            run = 0.0
+            if self._matched:
+                t0, x0, y0, run = self._matched[-1]
+                if stamp_ns - t0 < MATCHED_STEP_NS:  # a path of steps, not of every scan's jitter
+                    return
+                run += math.hypot(x - x0, y - y0)
+            self._matched.append((stamp_ns, float(x), float(y), run))
             keep = stamp_ns - int((self.config.stuck_s + 0.5) * NS_PER_S)
-            while self._scans and self._scans[0][0] < keep:
-                self._scans.popleft()
+            while len(self._matched) > 1 and self._matched[1][0] <= keep:
+                self._matched.popleft()
 
     def battery(self, stamp_ns: int, volts: float) -> None:
         with self._lock:
@@ -296,23 +299,20 @@ class AutonomySupervisor:
         if moved < STUCK_MOVE_FRACTION * commanded:
             return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                     f"odometry moved {moved:.2f} m")
-        if self.has_lidar and self._lidar_still():
+        if self._lidar_moved(window) < STUCK_MOVE_FRACTION * commanded:
                     return (f"stuck: {commanded:.2f} m commanded in {self.config.stuck_s:g} s, "
                             f"the LiDAR saw no motion (wheels slipping?)")
         return None
 
-    def _lidar_still(self) -> bool:
-        """The newest scan's median range change against the one `stuck_s` before it is below
-        LIDAR_STILL_M (computed once per new scan: the control loop ticks faster than the LiDAR)."""
-        if len(self._scans) < 2:
-            return False
-        t_now, r_now = self._scans[-1]
-        if self._still_for[0] != t_now:
-            window = int(self.config.stuck_s * NS_PER_S)
-            old = next((s for s in reversed(self._scans) if s[0] <= t_now - window), None)
-            change = range_change_m(r_now, old[1], STILL_BEAM_STEP) if old is not None else math.inf
-            self._still_for = (t_now, change < LIDAR_STILL_M)
-        return self._still_for[1]
+    def _lidar_moved(self, window: int) -> float:
+        """The scan-matched pose's path length over the last `window` ns — a path, as the commanded
+        distance is: forward and back again is motion (inf: no matched poses spanning the window,
+        e.g. an odometry-only estimator; the test does not apply)."""
+        if len(self._matched) < 2:
+            return math.inf
+        t_now, _, _, run = self._matched[-1]
+        then = next((m for m in reversed(self._matched) if m[0] <= t_now - window), None)
+        return math.inf if then is None else run - then[3]
 
     # ------------------------------------------------------------ battery-aware return
     def discharge_v_per_s(self) -> float | None:
@@ -357,4 +357,4 @@ class AutonomySupervisor:
         return ReturnHome(go, why, volts, at_home, time_home)
 
 
-__all__ = ["AutonomySupervisor", "ReturnHome", "distance_outside", "range_change_m"]
+__all__ = ["AutonomySupervisor", "ReturnHome", "distance_outside"]

@@ -108,3 +108,27 @@ def test_cold_start_office_covers_most_cells_three_times(tmp_path: Path) -> None
     assert r.collisions == 0 and r.estop is False
     assert r.quality["cells"] == 233 and r.quality["coverage_at_target"] >= 0.80
     assert r.quality["scans_per_cell_median"] >= 3
+
+
+def autonomy_stops(bag: Path) -> list[str]:
+    """The labels of the bag's autonomy_stop events (robot/supervision.py's stop rules)."""
+    from rosbags.rosbag2 import Reader
+
+    from pipeline.schema import typestore
+
+    store = typestore()
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == "/survey/event"]
+        events = [store.deserialize_cdr(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    return [e.label for e in events if e.kind == "autonomy_stop"]
+
+
+def test_live_lidar_survey_drives_along_the_hallway_without_a_false_stuck_stop(tmp_path: Path) -> None:
+    """Odometry from (0, 0, 0) and the live LiDAR pose, as the site benchmark's first session: the
+    autopilot leaves the room for the hallway at ≈ 30 s. The stuck rule once compared raw LiDAR
+    ranges, which driving along a corridor leaves unchanged, and stopped it there for good."""
+    config = replace_section(replace_section(Config(), "lidar", pose_estimator="lidar"), "sim",
+                             odom_origin="start")
+    r = headless_survey(config, 45.0, tmp_path / "bag")
+    assert autonomy_stops(tmp_path / "bag") == []
+    assert r.collisions == 0 and r.distance_m > 5.0

@@ -26,7 +26,6 @@ def run(sup: AutonomySupervisor, t0: int, seconds: float, *, pose: Pose2D = HOME
     """Tick at 20 Hz for `seconds` (odometry advancing at `odom_mps`); returns (t, first reason)."""
     t, odom = t0, 0.0
     rng = np.random.default_rng(0)
-    base = np.linspace(1.0, 5.0, 360)
     while t < t0 + seconds * S:
         t += TICK
         odom += odom_mps / 20
@@ -37,8 +36,9 @@ def run(sup: AutonomySupervisor, t0: int, seconds: float, *, pose: Pose2D = HOME
             sup.ui_heartbeat(t)
         if ping:
             sup.presence(t)
-        if lidar and (t // TICK) % 2 == 0:  # 10 Hz scans; ranges change as the odometry moves
-            sup.lidar_scan(t, base - odom + rng.normal(0, 0.012, base.size))
+        if lidar and (t // TICK) % 2 == 0:  # 10 Hz scans; the matched pose moves with the odometry
+            sup.lidar_scan(t)
+            sup.lidar_pose(t, odom + rng.normal(0, 0.002), rng.normal(0, 0.002))
         why = sup.check(t, pose, sent)
         if why:
             return t, why
@@ -89,7 +89,7 @@ def test_no_operator_armed_no_presence_rules() -> None:
 def test_lidar_dropout() -> None:
     sup = AutonomySupervisor(SafetyConfig(lidar_timeout_s=0.3), SQUARE, has_lidar=True)
     sup.start(0, HOME)
-    sup.lidar_scan(TICK, np.ones(10))
+    sup.lidar_scan(TICK)
     t, why = run(sup, TICK, 2.0)
     assert t == TICK + 7 * TICK and why == "LiDAR dropout: no scan for 0.35 s"
 
@@ -112,6 +112,7 @@ def test_stuck_when_the_wheels_do_not_turn() -> None:
 
 
 def test_stuck_when_the_wheels_slip_and_the_lidar_sees_no_motion() -> None:
+    """The wheels turn (odometry advances) but the scan matcher finds the robot where it was."""
     sup = AutonomySupervisor(SafetyConfig(stuck_s=2.0), SQUARE, has_lidar=True)
     sup.start(0, HOME)
     rng = np.random.default_rng(1)
@@ -122,7 +123,8 @@ def test_stuck_when_the_wheels_slip_and_the_lidar_sees_no_motion() -> None:
         odom += 0.01
         sup.odometry(odom)
         if (t // TICK) % 2 == 0:
-            sup.lidar_scan(t, 3.0 + rng.normal(0, 0.012, 360))  # the same view, only noise
+            sup.lidar_scan(t)
+            sup.lidar_pose(t, rng.normal(0, 0.002), rng.normal(0, 0.002))  # matched: standing, jitter
         why = sup.check(t, HOME, DRIVE)
     assert why == "stuck: 0.40 m commanded in 2 s, the LiDAR saw no motion (wheels slipping?)"
     assert t <= 2 * S + 2 * TICK
@@ -239,3 +241,22 @@ def test_exit_signal_is_noted_before_the_close(tmp_path) -> None:
     assert spy.frames[-1] == ("stop", Twist())
     assert events[-1].text == "stopped: SIGHUP (terminal hangup: SSH dropped or terminal closed)"
     session.close()
+
+
+def test_forward_and_back_again_is_motion_not_stuck() -> None:
+    """The autopilot reverses in a doorway: odometry and the matched pose go 0.2 m out and back
+    within the window (net ≈ 0); their paths, like the commanded distance, count, so no stop."""
+    sup = AutonomySupervisor(SafetyConfig(stuck_s=2.0), SQUARE, has_lidar=True)
+    sup.start(0, HOME)
+    t, path, x, why = 0, 0.0, 0.0, None
+    while why is None and t < 6 * S:
+        t += TICK
+        step = 0.01 if (t // S) % 2 == 0 else -0.01  # 0.2 m/s, turning back every second
+        path += abs(step)
+        x += step
+        sup.odometry(path)
+        if (t // TICK) % 2 == 0:
+            sup.lidar_scan(t)
+            sup.lidar_pose(t, x, 0.0)
+        why = sup.check(t, HOME, DRIVE)
+    assert why is None

@@ -19,7 +19,6 @@ import pytest
 
 from benchmarks.site_bench import (
     LATER_DAY,
-    later_day_supported,
     simulate_sessions,
     site_origin,
     site_truth,
@@ -66,12 +65,10 @@ def test_three_sessions_into_one_site_frame_merged_trained_and_evaluated(bags, t
 
 @pytest.mark.slow
 def test_three_longer_sessions_full_quality_one_later_day(tmp_path, capsys):
-    """The same at full quality on longer sessions; "wed" is a later day when the simulator can
-    move furniture and walk people past (helper h15's [sim] settings; until they exist it is the
-    same office)."""
-    later_day = LATER_DAY if later_day_supported() else ""  # TODO(h15): always, once merged
+    """The same at full quality on longer sessions; "wed" is a later day: furniture moved and
+    people walking past (`[sim] people`, `furniture_shift_m`)."""
     bags = simulate_sessions(tmp_path / "bags", {"mon": 120.0, "tue": 45.0, "wed": 45.0},
-                             {"wed": later_day})
+                             {"wed": LATER_DAY})
     site_flow(bags, tmp_path, capsys, "full")
 
 

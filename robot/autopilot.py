@@ -15,7 +15,12 @@ walls and everything outside the bounds inflated by the robot radius + `margin_m
    short of `survey.samples_per_cell` scans, driven at the speed that gives a cell its missing
    scans while the robot crosses it (cell / (missing × scan period), at most `survey.survey_speed`);
    when the route ends (or is blocked, or the map changed under it) it plans the cells still short;
-3. done: every reachable cell has its scans: stand still and say so.
+3. done: every reachable cell has its scans: stand still and say so;
+4. home (battery-aware, whenever `Sensing.return_home` is given): once per replan it asks the
+   supervisor whether the battery, at the measured discharge, still brings it home along its own
+   A* path with the reserve; when it says go, the autopilot abandons coverage, drives to the
+   start, stops there, says why, and does not resume by itself. (The path is planned only when
+   the distance driven — an upper bound of the way home — would already say go.)
 
 Following: pure pursuit on the estimated pose, facing the direction of travel or its opposite
 (mecanum wheels slip most when strafing), with a lidar guard that never drives toward anything
@@ -30,7 +35,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,10 +53,14 @@ from robot.exploration import (
     cell_targets,
     coverage_cells,
     frontier_goal,
+    path_length,
     plan_map,
     reachable_mask,
     sweep_route,
 )
+
+if TYPE_CHECKING:
+    from robot.supervision import ReturnHome
 
 NS_PER_S = 1_000_000_000
 ROBOT_RADIUS_M = 0.17  # X3 chassis half-diagonal (≈ 0.30 × 0.23 m body), for inflation
@@ -82,12 +91,17 @@ class Sensing:
         occupancy: the live occupancy map (spec, probability; 0.5 = unknown), e.g. the scan
             matcher's; None: the autopilot maps the scans itself at the estimated pose.
         counts: WiFi scans per coverage cell (spec, (ny, nx) counts); None: no coverage phase.
+        return_home: (path home m, speed m/s) → the supervisor's battery verdict
+            (`robot.supervision.AutonomySupervisor.should_return_home`); None: no return home.
+        home: the pose the autopilot was started at (None until it is known).
     """
 
     pose: Callable[[], Pose2D]
     scan: Callable[[], LaserScanData | None] = lambda: None
     occupancy: Callable[[], tuple[GridSpec, np.ndarray]] | None = None
     counts: Callable[[], tuple[GridSpec, np.ndarray]] | None = None
+    return_home: Callable[[float, float], ReturnHome] | None = None
+    home: Callable[[], Pose2D | None] | None = None
 
 
 @dataclass(frozen=True)
@@ -257,7 +271,7 @@ def _wrap(a: float) -> float:
 class _Plan:
     """The route being driven and what it is for."""
 
-    phase: str  # "explore" | "cover"
+    phase: str  # "explore" | "cover" | "home"
     follower: PurePursuit
     goal: Point | None = None  # explore: the standpoint
     cells: set[Cell] = field(default_factory=set)  # cover: the coverage cells it visits
@@ -309,6 +323,8 @@ class Autopilot:
         self._scan_period_s = config.wifi.period_s if config.wifi.period_s > 0 else 1.0
         self._counts: tuple[GridSpec, np.ndarray] | None = None
         self._arrived: tuple[Point, int] | None = None  # explore: (standpoint, when reached)
+        self.driven_m = 0.0  # along the estimated pose since the start: an upper bound of the way home
+        self._last_pose: Pose2D | None = None
 
     @classmethod
     def for_session(cls, session: Any, bounds: Sequence[Sequence[float]] | None = None,
@@ -385,6 +401,11 @@ class Autopilot:
             self.phase = "waiting for a map" if self.view is None else "no free space around the robot"
             self._plan = None
             return
+        if self.phase in ("home", "homed"):
+            self._drive_home(now_ns, pose, start)
+            return
+        if self._battery_says_home(now_ns, pose, start):
+            return
         grid = self.view.grid
         old = self._plan
         if old is not None and old.phase == "explore" and old.goal is not None:
@@ -435,6 +456,67 @@ class Autopilot:
         self.passes += 1
         self._start_route(now_ns, pose, "cover", route, cells=set(targets))
 
+    # ------------------------------------------------------------------ battery-aware return
+    def _path_home(self, start: Point) -> list[Point] | None:
+        """The planner's path from `start` to the free point nearest home (None: unknown/unreachable)."""
+        home = None if self.sensing.home is None else self.sensing.home()
+        if home is None or self.view is None:
+            return None
+        goal = self.view.grid.nearest_free(home.x, home.y, max_m=0.5)
+        if goal is None:
+            return None
+        return [start, goal] if math.dist(start, goal) < 0.05 else astar(self.view.grid, start, goal)
+
+    def _battery_says_home(self, now_ns: int, pose: Pose2D, start: Point) -> bool:
+        """Ask the supervisor whether to go home now; if so, start the route home and say why."""
+        ask = self.sensing.return_home
+        if ask is None:
+            return False
+        # The verdict only turns to "go" as the path grows: if the distance driven (≥ the shortest
+        # way home) does not say go, the planned path would not either — skip the A*.
+        if not ask(self.driven_m + math.dist((pose.x, pose.y), start), self.speed).go:
+            return False
+        path = self._path_home(start)
+        if path is None:
+            return False  # no way home known: the supervisor's low-battery stop remains
+        length = math.dist((pose.x, pose.y), start) + path_length(path)
+        answer = ask(length, self.speed)
+        if not answer.go:
+            return False
+        if answer.volts_at_home is not None:
+            why = f"predicted {answer.volts_at_home:.1f} V at home"
+        else:
+            why = f"{answer.volts_now:.1f} V now, within the reserve"
+        self._notice(now_ns, f"battery: returning to the start ({length:.1f} m, {why})")
+        self._start_route(now_ns, pose, "home", path)
+        return True
+
+    def _drive_home(self, now_ns: int, pose: Pose2D, start: Point) -> None:
+        plan = self._plan
+        if plan is not None and plan.phase == "home":
+            if not plan.follower.finished:
+                if self._route_clear():
+                    return
+            else:
+                self._plan = None
+                self.phase = "homed"
+                home = self.sensing.home() if self.sensing.home is not None else None
+                off = math.nan if home is None else math.hypot(pose.x - home.x, pose.y - home.y)
+                ask = self.sensing.return_home
+                volts = None if ask is None else ask(0.0, self.speed).volts_now
+                battery = "n/a" if volts is None else f"{volts:.2f} V"
+                self._notice(now_ns, f"home: stopped, battery {battery}, {off:.2f} m from the start")
+                return
+        if self.phase == "homed":
+            return
+        path = self._path_home(start)
+        if path is None:
+            self._plan = None
+            self.phase = "homed"
+            self._notice(now_ns, f"battery: no path home from ({pose.x:.1f}, {pose.y:.1f}): stopped here")
+            return
+        self._start_route(now_ns, pose, "home", path)
+
     def _route_clear(self) -> bool:
         """The rest of the current route keeps the robot's body off every obstacle of the new map
         (the full clearance is the planner's; map noise at a wall must not make it replan)."""
@@ -472,6 +554,9 @@ class Autopilot:
         if not self.enabled:
             return TeleopState(last_input_ns=now_ns), []
         pose = self.sensing.pose()
+        if self._last_pose is not None:
+            self.driven_m += math.hypot(pose.x - self._last_pose.x, pose.y - self._last_pose.y)
+        self._last_pose = pose
         if self.mapper is not None:
             self.mapper.update(self.sensing.scan(), pose)
         plan = self._plan
@@ -563,7 +648,10 @@ class Autopilot:
         if now_ns - self._last_progress[0] <= STUCK_S * NS_PER_S:
             return
         # Blocked (or lost): give up what the route was for, and say so.
-        if plan.phase == "explore" and plan.goal is not None:
+        if plan.phase == "home":
+            self._notice(now_ns, f"blocked on the way home for {STUCK_S:g} s: replanning")
+            self._plan = None
+        elif plan.phase == "explore" and plan.goal is not None:
             self._drop_goal(now_ns, plan.goal, f"no progress for {STUCK_S:g} s")
         else:
             f = plan.follower

@@ -167,6 +167,9 @@ class SimConfig:
     # furniture placed differently from the world file: each movable piece moves up to this far
     furniture_shift_m: float = setting(0.0, Number(0, 2, unit="m"))  # 0 = as in the file
     furniture_seed: int = setting(1, Integer(0, 2**63 - 1))  # which rearrangement ("another day")
+    # the simulated pack at power-up (idle load), 0 = charged (96 %); and its capacity, small = drains fast
+    battery_start_v: float = setting(0.0, Number(0, 12.4, unit="V"))
+    battery_capacity_ah: float = setting(5.0, Number(0, 100, lo_open=True, unit="Ah"))
 
 
 @dataclass(frozen=True)

@@ -130,12 +130,15 @@ class SensingFeed:
 
     It holds no device and no session, so a feature given it cannot reach the hardware or the
     simulator behind them: the pose, the newest lidar scan, the estimator (its map) and the
-    current floor's aggregates (scans per cell).
+    current floor's aggregates (scans per cell); and the supervisor's battery verdict and the
+    autopilot's start (`supervision`: the AutonomySupervisor, which holds no device either).
     """
 
-    def __init__(self, estimator: PoseEstimator, pose: Pose2D) -> None:
+    def __init__(self, estimator: PoseEstimator, pose: Pose2D,
+                 supervision: AutonomySupervisor | None = None) -> None:
         self.estimator = estimator
         self.pose = pose
+        self.supervision = supervision
         self.scan: LaserScanData | None = None
         self.aggregates: LiveAggregates | None = None
 
@@ -149,8 +152,11 @@ class SensingFeed:
         from robot.autopilot import Sensing
 
         occupancy = getattr(self.estimator, "occupancy", None)
+        sup = self.supervision
         return Sensing(pose=lambda: self.pose, scan=lambda: self.scan, occupancy=occupancy,
-                       counts=self.counts)
+                       counts=self.counts,
+                       return_home=None if sup is None else sup.should_return_home,
+                       home=None if sup is None else (lambda: sup.home))
 
 
 class OdometryOnlyEstimator:
@@ -264,7 +270,7 @@ class SurveySession:
         self._floor, self._building = floor_setting(config.survey.floor, config.survey.building,
                                                     floor_name="config [survey] floor",
                                                     building_name="config [survey] building")
-        self.feed = SensingFeed(self.estimator, self.initial_pose)
+        self.feed = SensingFeed(self.estimator, self.initial_pose, self.supervision)
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
         self.bag_listeners: list[Callable[[Path], None]] = []

@@ -13,11 +13,12 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from robot import kinematics
+from robot.config import Config
 from robot.devices import (
     AttitudeReport,
     BoardReport,
@@ -57,6 +58,18 @@ class BoardParams:
     idle_current_a: float = 1.3  # Jetson + lidar + board
     motor_current_a_per_mps: float = 1.6  # per m/s of summed wheel speed
     battery_noise_v: float = 0.03
+
+
+def board_params(config: Config) -> BoardParams:
+    """The board's parameters with the pack of [sim] battery_start_v / battery_capacity_ah (the
+    start voltage is read at idle load: state of charge = (V − empty + idle sag) / (full − empty))."""
+    p = BoardParams(battery_capacity_ah=config.sim.battery_capacity_ah)
+    start_v = config.sim.battery_start_v
+    if start_v <= 0:
+        return p
+    span = p.battery_full_v - p.battery_empty_v
+    soc = (start_v - p.battery_empty_v + p.idle_current_a * p.battery_r_ohm) / span
+    return replace(p, battery_soc=min(1.0, max(0.0, soc)))
 
 
 class SimBoard:

@@ -24,7 +24,7 @@ import numpy as np
 from robot.clock import Clock
 from robot.config import Config
 from robot.devices import Devices, GroundTruth, LinkState, LinkStatus, Pose2D, Twist
-from robot.sim.board import BoardParams, SimBoard
+from robot.sim.board import BoardParams, SimBoard, board_params
 from robot.sim.dynamics import Dynamics
 from robot.sim.geometry import wrap_angle
 from robot.sim.lidar import LidarParams, SimLidar
@@ -105,7 +105,7 @@ class SimRobot:
         self.base = SimBase(self.motion, clock, *limits)
         self._hist: list[tuple] = [()] * HISTORY_STEPS
         self._hist[0] = self._row()
-        self.board = SimBoard(board or BoardParams(), rng_board, self.t0_ns, self._sample)
+        self.board = SimBoard(board or board_params(config), rng_board, self.t0_ns, self._sample)
         self.radio = RadioModel(world)
         self.wifi = SimWifiScanner(
             world,

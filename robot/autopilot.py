@@ -577,9 +577,9 @@ class Autopilot:
 
     def _speed_here(self, pose: Pose2D) -> float:
         """Slow enough that the cell under the robot gets its missing scans as it crosses (while
-        exploring too: time spent there is coverage done)."""
-        if self._plan is None or self._counts is None:
-            return self.speed
+        exploring too: time spent there is coverage done); full speed on the way home."""
+        if self._plan is None or self._counts is None or self._plan.phase == "home":
+            return self.speed  # the way home is driven at the speed the supervisor was told
         spec, counts = self._counts
         ix, iy, inside = spec.index(np.array([pose.x]), np.array([pose.y]))
         if not inside[0]:

@@ -8,13 +8,15 @@ import math
 import numpy as np
 import pytest
 
+from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from robot.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
-from robot.config import Config, replace_section
+from robot.config import Config, load_config, replace_section
 from robot.devices import Pose2D
 from robot.factory import build_session
 from robot.runner import run_fast
 from robot.sim import default_world
+from robot.sim.board import BoardParams, board_params
 from robot.supervision import ReturnHome
 
 NS = 1_000_000_000
@@ -87,14 +89,13 @@ def test_the_autopilot_drives_home_when_the_supervisor_says_go_and_stays_there()
     assert pilot.phase == "homed" and pilot.route == []
 
 
-def test_a_nearly_empty_simulated_battery_brings_the_robot_home_before_the_low_battery_stop() -> None:
-    """The session's supervisor (its measured battery) decides; the robot is home and stopped
-    before the supervisor's own low-battery stop (10.5 V) would fire."""
-    config = replace_section(Config(), "sim", battery_start_v=11.4, battery_capacity_ah=0.05)
-    config = replace_section(config, "lidar", pose_estimator="odom")
+def _survey(config: Config, return_home: bool, seconds: float = 34.0) -> tuple[list, list, Pose2D]:
+    """A cold-start autopilot session in the simulator → (events, [(t ns, true x, y)], start)."""
     events = []
     parts = build_session(config, on_event=events.append)
     session, sim = parts.session, parts.sim
+    if not return_home:
+        session.feed.supervision = None  # the autopilot gets no battery verdict (as before this)
     home = sim.true_pose()
     trace: list[tuple[int, float, float]] = []
     try:
@@ -105,21 +106,48 @@ def test_a_nearly_empty_simulated_battery_brings_the_robot_home_before_the_low_b
             p = sim.true_pose()
             trace.append((t, p.x, p.y))
 
-        run_fast(sim, session, 40.0, on_step=step)
+        run_fast(sim, session, seconds, on_step=step)
     finally:
         parts.close()
-    texts = [(e.stamp_ns, e.kind, e.text) for e in events]
+    return [(e.stamp_ns, e.kind, e.text) for e in events], trace, home
+
+
+def test_a_nearly_empty_simulated_battery_brings_the_robot_home_before_the_low_battery_stop() -> None:
+    """The session's supervisor (its measured battery) decides; the robot is home and stopped
+    before the supervisor's own low-battery stop (10.5 V) fires — which it does, in the same run,
+    for an autopilot that does not return."""
+    config = replace_section(Config(), "sim", battery_start_v=11.4, battery_capacity_ah=0.04)
+    config = replace_section(config, "lidar", pose_estimator="odom")
+    texts, trace, home = _survey(config, return_home=True)
     returning = [t for t in texts if "battery: returning to the start" in t[2]]
     stopped = [t for t in texts if "home: stopped" in t[2]]
     assert len(returning) == 1 and len(stopped) == 1, texts
-    assert not [t for t in texts if t[1] == "safety" and "low battery" in t[2]], texts
+    assert not [t for t in texts if t[1] == "safety"], texts  # no stop at all, low battery or other
     t_home = stopped[0][0]
     t0 = trace[0][0]
     away = max(math.hypot(x - home.x, y - home.y) for t, x, y in trace if t <= returning[0][0])
-    assert away > 0.5  # it had left home
+    assert away > 1.0  # it had left home
     final = [(x, y) for t, x, y in trace if t >= t_home]
     assert all(math.hypot(x - home.x, y - home.y) < 0.3 for x, y in final)
     assert math.dist(final[0], final[-1]) < 0.01  # stopped, and stays
     volts = float(stopped[0][2].split("battery ")[1].split(" V")[0])
     assert volts > config.safety.battery_stop_v
     assert (trace[-1][0] - t_home) / NS > 5 and (returning[0][0] - t0) / NS > 5
+    # the control: without the return the same battery stops the robot out there
+    texts, trace, _ = _survey(config, return_home=False)
+    low = [t for t in texts if t[1] == "safety" and "low battery" in t[2]]
+    assert low and low[0][0] > t_home, texts
+    assert not [t for t in texts if "battery: returning" in t[2]]
+
+
+def test_the_simulated_pack_starts_at_the_configured_voltage(tmp_path) -> None:
+    assert board_params(Config()) == BoardParams()  # default: charged, 5 Ah
+    p = board_params(replace_section(Config(), "sim", battery_start_v=11.4, battery_capacity_ah=0.04))
+    idle_v = p.battery_empty_v + (p.battery_full_v - p.battery_empty_v) * p.battery_soc \
+        - p.idle_current_a * p.battery_r_ohm
+    assert idle_v == pytest.approx(11.4) and p.battery_capacity_ah == 0.04
+    path = tmp_path / "c.toml"
+    path.write_text("[sim]\nbattery_capacity_ah = 0\n")
+    with pytest.raises(InputError, match="battery_capacity_ah"):
+        load_config(path)
+

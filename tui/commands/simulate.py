@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         ("messages", ", ".join(f"{t} {n}" for t, n in result.messages.items() if n)),
         ("wall time", f"{result.wall_s:.1f} s ({result.speedup:.0f}× real time; CPU {result.cpu_s:.1f} s)"),
     ]
+    rows += [("autopilot", text) for text in _return_and_stops(result.events)]
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
@@ -150,6 +151,16 @@ def _quality_text(q: dict, time_to_target_s: float | None) -> str:
             f"≥ {q['target_scans_per_cell']} scans; per cell min {q['scans_per_cell_min']}, "
             f"median {q['scans_per_cell_median']:g}, CV {q['scans_per_cell_cv']:.2f}")
     return text + (f"; 95 % after {time_to_target_s:.0f} s" if time_to_target_s is not None else "")
+
+
+def _return_and_stops(events: tuple[str, ...]) -> list[str]:
+    """The battery-aware return's notices and the supervisor's stops, from "level:kind:text" events."""
+    out = []
+    for event in events:
+        _level, kind, text = event.split(":", 2)
+        if kind == "safety" or text.startswith(("autopilot: battery:", "autopilot: home:")):
+            out.append(text.removeprefix("autopilot: "))
+    return out
 
 
 def utc_text(t_ns: int) -> str:

@@ -274,7 +274,10 @@ class SurveySession:
         self._floor_aggregates = FloorAggregates(self._new_aggregates)
         self.aggregates = self._floor_aggregates.select(self._floor_key())
         self.bag_listeners: list[Callable[[Path], None]] = []
-        """Called with each bag's path once it is closed (a site registers its sessions)."""
+        """Called with each bag's path once it is closed (a site registers its sessions), on a
+        worker thread: a site copies the whole bag, which must not stall the UI or the shutdown's
+        stop frame. One bag at a time, in order; `close` waits for them."""
+        self._listeners_done: threading.Thread | None = None
 
     @property
     def aggregates(self) -> LiveAggregates:
@@ -696,12 +699,24 @@ class SurveySession:
             "info", "recording",
             f"saved {rec.path} ({counts.total_written} messages, {rec.size_bytes() / 1e6:.1f} MB)",
         )
-        for listener in list(self.bag_listeners):
-            try:
-                listener(rec.path)
-            except Exception as exc:  # the bag is saved whatever a listener does
-                self._emit("error", "recording", f"after saving {rec.path.name}: {exc}")
+        if self.bag_listeners:
+            self._run_bag_listeners(rec.path, list(self.bag_listeners))
         return rec.path
+
+    def _run_bag_listeners(self, path: Path, listeners: list[Callable[[Path], None]]) -> None:
+        previous = self._listeners_done
+
+        def run() -> None:
+            if previous is not None:
+                previous.join()  # the bags in the order they were closed
+            for listener in listeners:
+                try:
+                    listener(path)
+                except Exception as exc:  # the bag is saved whatever a listener does
+                    self._emit("error", "recording", f"after saving {path.name}: {exc}")
+
+        self._listeners_done = threading.Thread(target=run, name=f"after {path.name}", daemon=False)
+        self._listeners_done.start()
 
     @property
     def recorder(self) -> BagRecorder | None:
@@ -959,6 +974,8 @@ class SurveySession:
             with self._tick_lock:
                 self.devices.base.stop()  # the last frame, after everything else
             self._last_cmd = ZERO_TWIST
+            if self._listeners_done is not None:
+                self._listeners_done.join()  # the robot is stopped; the site gets every bag
 
     @property
     def closed(self) -> bool:

@@ -9,6 +9,7 @@ frame of the floor.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 
@@ -128,13 +129,6 @@ def slam_in_site(bag_path: str, start: StartPose, floor_grid: OccupancyGrid | No
     if floor_grid is not None:
         # Track at the floor map's resolution (a live-recorded floor map may be 5 cm, offline 4 cm).
         params = replace(params, resolution=floor_grid.resolution)
-        grid = _copy(floor_grid)
+        grid = copy.deepcopy(floor_grid)  # run_slam extends the grid it tracks against
     return run_slam(bag_path, params, loop_closure=loop_closure, use_odometry=use_odometry, topic=topic,
                     progress=progress, initial_pose=start.pose, initial_grid=grid)
-
-
-def _copy(grid: OccupancyGrid) -> OccupancyGrid:
-    from pipeline.site import grid_arrays, grid_from_arrays
-
-    return grid_from_arrays(grid_arrays(grid))
-

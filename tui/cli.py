@@ -11,12 +11,13 @@ import contextlib
 import importlib
 import importlib.util
 import os
+import re
 import sys
 import time
 import traceback
 import warnings
 from pathlib import Path
-from typing import NamedTuple, NoReturn, TextIO
+from typing import Any, NamedTuple, NoReturn, TextIO
 
 from pipeline.errors import InputError
 from pipeline.text import sanitize_for_terminal
@@ -55,6 +56,14 @@ EXIT_USAGE = 2
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line and exit 2."""
+
+    # argparse takes "-1e-05" (scientific notation, as printed by numpy/str(float)) for an option;
+    # a negative number in any notation is a value (no option of ours starts with a digit).
+    _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {sanitize_for_terminal(message)} (see --help)\n")

@@ -233,6 +233,7 @@ class SurveySession:
                                               has_lidar=devices.lidar is not None)
         """The stop rules of the autopilot (presence, UI, LiDAR, battery, stuck, bounds)."""
         self._presence_pad: TeleopSource | None = None
+        self._autopilot_bounds: tuple[tuple[float, float], ...] | None = None
         self.odometry = WheelImuOdometry(config.robot)
         self.odometry.reset(self.initial_pose)
         self._gear = clamp_gear(config.teleop.start_gear, config.teleop.gears)
@@ -366,6 +367,23 @@ class SurveySession:
     def set_presence_pad(self, pad: TeleopSource | None) -> None:
         """The gamepad whose deadman is the operator's presence while the autopilot drives."""
         self._presence_pad = pad
+
+    @property
+    def autopilot_bounds(self) -> tuple[tuple[float, float], ...] | None:
+        """The area the operator set while the session runs (`set_autopilot_bounds`), or None."""
+        return self._autopilot_bounds
+
+    def set_autopilot_bounds(self, polygon: Any) -> None:
+        """The operator's area for the autopilot (a polygon in `map`; None: back to the default):
+        the next autopilot started plans in it, and the bounds stop rule holds the robot to it.
+        While recording, a /survey/event kind "bounds" (label "operator" or "default", data the
+        polygon's [[x, y], …]) says so."""
+        poly = None if polygon is None else tuple((float(x), float(y)) for x, y in polygon)
+        self._autopilot_bounds = poly
+        area = self.survey_area if poly is None else poly
+        self.supervision.set_bounds(area)
+        label = "default" if poly is None else "operator"
+        self._record_event("bounds", label, json.dumps([list(p) for p in area]))
 
     # ------------------------------------------------------------ control loop
     def control_tick(self) -> Twist:

@@ -147,6 +147,10 @@ class MapScene:
         earlier_counts: the floor's earlier sessions' samples per cell (a site), or None.
         earlier_heat: their mean RSSI of the selected AP per cell (NaN = not heard), or None.
         earlier_samples: their scan positions (n, 2).
+        outline: the autopilot's bounds in force (a closed polygon), or () for none drawn.
+        draft: the bounds being drawn (the editor's vertices, in order), or ().
+        draft_closed: the draft is a closed polygon (its last vertex joins its first).
+        cursor: the bounds editor's cursor, or None.
     """
 
     bounds: tuple[float, float, float, float]
@@ -164,6 +168,10 @@ class MapScene:
     earlier_counts: np.ndarray | None = None
     earlier_heat: np.ndarray | None = None
     earlier_samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    outline: Sequence[tuple[float, float]] = ()
+    draft: Sequence[tuple[float, float]] = ()
+    draft_closed: bool = False
+    cursor: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -196,6 +204,10 @@ class View:
         row = np.floor((self.y_top - np.asarray(y, dtype=float)) / (2 * self.m_per_col)).astype(np.int64)
         inside = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
         return col, row, inside
+
+    def centre(self, col: int, row: int) -> tuple[float, float]:
+        """The world point (m) at the centre of character (col, row) (need not be on screen)."""
+        return (self.x_left + (col + 0.5) * self.m_per_col, self.y_top - (row + 0.5) * 2 * self.m_per_col)
 
 
 def view_bounds(
@@ -258,7 +270,7 @@ def _cell_label_mask(spec: GridSpec, view: View) -> np.ndarray:
 
 # Foreground kinds (index into _FG) and fixed styles.
 (_FG_NONE, _FG_WALL, _FG_DIM, _FG_COUNT, _FG_DOT, _FG_TRAIL, _FG_ROBOT, _FG_GRID, _FG_GRID_DONE, _FG_EARLIER,
- _FG_SHADE) = range(11)
+ _FG_SHADE, _FG_BOUNDS, _FG_DRAFT, _FG_CURSOR) = range(14)  # < 16: _compose packs bg * 16 + fg
 _FG_STYLES: dict[int, Style] = {
     _FG_NONE: Style(),
     _FG_WALL: Style(color=Color.from_rgb(150, 150, 150)),
@@ -271,7 +283,12 @@ _FG_STYLES: dict[int, Style] = {
     _FG_GRID_DONE: Style(color="bright_green", bold=True),
     _FG_EARLIER: Style(color="bright_cyan"),  # earlier sessions' samples and counts
     _FG_SHADE: Style(color="black"),  # "░" over a heat colour: the value is an earlier session's
+    _FG_BOUNDS: Style(color=Color.from_rgb(90, 170, 255), bold=True),  # the autopilot's bounds
+    _FG_DRAFT: Style(color="bright_white", bold=True),  # the bounds being drawn
+    _FG_CURSOR: Style(color="bright_yellow", bold=True),
 }
+VERTEX_GLYPH = "●"  # a bounds vertex
+CURSOR_GLYPH = "╋"  # the bounds editor's cursor
 EARLIER_GLYPH = "░"  # heatmap cells known only from the floor's earlier sessions
 EARLIER_DOT = "∘"  # samples layer: an earlier session's scan
 # Coverage background colours: still needs samples (stands out) → enough samples.
@@ -366,6 +383,10 @@ class MapRenderer:
         if len(scene.trail):
             # the trail never hides a scan dot or a cell's sample count
             self._paint_points(view, scene.trail, "·", _FG_TRAIL, glyph, fg, keep=("•", *"0123456789"))
+        if len(scene.outline) >= 2:
+            _paint_polyline(view, scene.outline, True, _FG_BOUNDS, glyph, fg)
+        if len(scene.draft):
+            _paint_polyline(view, scene.draft, scene.draft_closed, _FG_DRAFT, glyph, fg)
         for gx, gy, done in scene.grid_points:
             col, row, inside = view.to_cell(np.array([gx]), np.array([gy]))
             if inside[0]:
@@ -378,6 +399,10 @@ class MapRenderer:
                 octant = round((yaw % (2 * math.pi)) / (math.pi / 4)) % 8
                 glyph[row[0], col[0]] = _ARROWS[octant]
                 fg[row[0], col[0]] = _FG_ROBOT
+        if scene.cursor is not None:
+            col, row, inside = view.to_cell(np.array([scene.cursor[0]]), np.array([scene.cursor[1]]))
+            if inside[0]:
+                glyph[row[0], col[0]], fg[row[0], col[0]] = CURSOR_GLYPH, _FG_CURSOR
         return self._compose(glyph, bg, fg)
 
     def _paint_grid(self, scene: MapScene, layer: Layer, glyph: np.ndarray, bg: np.ndarray,
@@ -454,6 +479,41 @@ class MapRenderer:
                 row.append((line[a:b], self._style(kk // 16, kk % 16)))
             out.append(row)
         return out
+
+
+def _edge_glyph(dcol: float, drow: float) -> str:
+    """The line character of an edge going `dcol` columns right and `drow` rows down (a row is
+    two columns tall on screen)."""
+    dx, dy = abs(dcol), 2 * abs(drow)
+    if dy <= 0.4 * dx:
+        return "─"
+    if dx <= 0.4 * dy:
+        return "│"
+    return "╲" if (dcol > 0) == (drow > 0) else "╱"
+
+
+def _paint_polyline(view: View, points: Sequence[tuple[float, float]], closed: bool, kind: int,
+                    glyph: np.ndarray, fg: np.ndarray) -> None:
+    """Edges as line characters through the cells they cross, vertices as `VERTEX_GLYPH`."""
+    xy = np.asarray(points, dtype=float).reshape(-1, 2)
+    # fractional character coordinates of the vertices
+    fc = (xy[:, 0] - view.x_left) / view.m_per_col
+    fr = (view.y_top - xy[:, 1]) / (2 * view.m_per_col)
+    n = len(xy)
+    for i in range(n if closed and n >= 3 else n - 1):
+        j = (i + 1) % n
+        dcol, drow = fc[j] - fc[i], fr[j] - fr[i]
+        steps = math.ceil(2 * max(abs(dcol), abs(drow))) + 1
+        t = np.linspace(0.0, 1.0, steps)
+        col = np.floor(fc[i] + t * dcol).astype(np.int64)
+        row = np.floor(fr[i] + t * drow).astype(np.int64)
+        ok = (col >= 0) & (col < view.width) & (row >= 0) & (row < view.height)
+        glyph[row[ok], col[ok]] = _edge_glyph(dcol, drow)
+        fg[row[ok], col[ok]] = kind
+    col, row = np.floor(fc).astype(np.int64), np.floor(fr).astype(np.int64)
+    ok = (col >= 0) & (col < view.width) & (row >= 0) & (row < view.height)
+    glyph[row[ok], col[ok]] = VERTEX_GLYPH
+    fg[row[ok], col[ok]] = kind
 
 
 def render_map(scene: MapScene, width: int, height: int, layer: Layer = "coverage",

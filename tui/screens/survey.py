@@ -80,6 +80,7 @@ class SurveyScreen(Screen[None]):
         Binding("a", "autopilot", "Autopilot", id="autopilot", show=False),
         Binding("p", "presence", "I'm here", id="presence", show=False),  # the autopilot's presence key
         Binding("y", "resume", "Resume", id="resume", show=False),  # resume the autopilot after a stop
+        Binding("b", "bounds", "Bounds", id="bounds", show=False),  # draw the autopilot's area on the map
         Binding("enter", "grid_point", "Take pt", id="grid_point"),
         Binding("w", "results", "Results", id="results", show=False),
         Binding("h", "earlier", "Earlier sessions", id="earlier", show=False),  # a site's floor
@@ -127,6 +128,7 @@ class SurveyScreen(Screen[None]):
         self.history: Any = None  # a site floor's earlier sessions (pipeline.sitelayers.FloorHistory)
         self.show_earlier = True
         self._earlier_cache: tuple[Any, np.ndarray] | None = None  # (grid spec, counts)
+        self._pilot: Any = None  # the autopilot driving (its bounds are drawn on the map)
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
@@ -241,6 +243,8 @@ class SurveyScreen(Screen[None]):
             rows = [ap_row_view(r) for r in self.session.aggregates.ap_rows()]
             table.update_rows(rows)
         self._update_grid(stats)
+        map_panel.set_outline(self._pilot.bounds if self.autopilot and self._pilot is not None
+                              else getattr(self.session, "autopilot_bounds", None))
         pose = stats.pose
         signature = (
             map_panel.map_layer, table.selected, stats.scans_total, len(self.trail), map_panel.size,
@@ -375,9 +379,30 @@ class SurveyScreen(Screen[None]):
         from robot.autopilot import Autopilot
 
         self.session.set_presence_pad(getattr(self.backend.teleop, "gamepad", None))
-        self.session.set_teleop(Autopilot.for_session(self.session))
+        self._pilot = Autopilot.for_session(self.session, getattr(self.session, "autopilot_bounds", None))
+        self.session.set_teleop(self._pilot)
         self.autopilot = True
         self.note("autopilot on: covering the survey area (any drive key or a takes over, space stops)")
+
+    def action_bounds(self) -> None:
+        """The bounds editor over the map (tui/screens/bounds.py); the robot stops first."""
+        from tui.screens.bounds import BoundsScreen
+
+        self.action_halt()  # the editor never drives: the autopilot hands back, the keyboard stops
+        pose = self.session.stats().pose
+        start = (pose.x, pose.y) if pose is not None else None
+        self.app.push_screen(BoundsScreen(self.query_one(MapPanel), start), self._bounds_chosen)
+
+    def _bounds_chosen(self, choice: Any) -> None:
+        if choice is None:
+            self.note("bounds editor cancelled: the bounds are unchanged")
+            return
+        from tui.screens.bounds import DEFAULT
+
+        self.session.set_autopilot_bounds(None if choice == DEFAULT else choice)
+        self.note("autopilot bounds: the default area" if choice == DEFAULT else
+                  f"autopilot bounds set: {len(choice)} vertices; a starts the autopilot in them")
+        self.refresh_view()
 
     def action_presence(self) -> None:
         """The operator is watching: the autopilot may keep driving (due every presence_timeout_s)."""

@@ -36,11 +36,19 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("a", "autopilot (simulator): cover the survey area by itself; any drive key takes over"),
         ("p", "autopilot: I'm here (press at least every [safety] presence_timeout_s, or hold the pad's LB)"),
         ("y", "autopilot: resume after a stop rule stopped it (the log says why)"),
+        ("b", "autopilot bounds: draw its area on the map (the robot stops while you draw)"),
         ("h", "drive --site: show / hide the floor's earlier sessions on the map"),
     )),
     ("Site pose", (
         ("← ↑ ↓ →  [ ]", "drive --site, at start: move the proposed pose 0.1 m / turn it 5°"),
         ("tab  l  enter", "the search's other answer · search again · confirm (then the robot may drive)"),
+    )),
+    ("Bounds editor (b)", (
+        ("← ↑ ↓ →", "move the cursor one map character (shift: five); its position is shown in metres"),
+        ("enter  click", "add a vertex at the cursor · where the map was clicked"),
+        ("backspace", "remove the last vertex (or reopen a closed polygon)"),
+        ("c  enter", "close the polygon (refused if < 3 vertices or edges cross) · set it as the bounds"),
+        ("d  esc", "back to the default area · cancel (the bounds stay as they were)"),
     )),
     ("Model", (
         ("e", "export: align the last bag → fingerprint CSV"),

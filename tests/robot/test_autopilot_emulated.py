@@ -91,7 +91,10 @@ def route_segments(routes: list[list[tuple[float, float]]]) -> np.ndarray:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> dict:
     config = replace_section(Config(), "lidar", pose_estimator="lidar")
-    config = replace_section(config, "safety", presence_timeout_s=PRESENCE_TIMEOUT_S)
+    # LiDAR dropout at 1 s, not 0.3 s: on a test machine shared by several jobs the emulator's and
+    # the driver's threads can be starved for 0.3 s (measured: one run of four held the autopilot
+    # that way); this module is about the autopilot driving the real stack and the presence stop.
+    config = replace_section(config, "safety", presence_timeout_s=PRESENCE_TIMEOUT_S, lidar_timeout_s=1.0)
     world = default_world()
     sim = SimRobot(world, config, WallClock())
     cfg, hw = start_emulated_hardware(sim, config, wifi="sim")
@@ -166,7 +169,7 @@ def test_the_robot_moved_along_the_autopilots_plan(run) -> None:
     off = point_segment_distance(xy[:, 0], xy[:, 1], route_segments(routes)).min(axis=1)
     # the true pose follows the planned routes (the estimate it steers by is within centimetres)
     p95 = float(np.percentile(off, 95))
-    assert p95 < 0.1 and float(off.max()) < 0.2, (off.max(), p95)  # measured: 1.7 cm, 2.0 cm
+    assert p95 < 0.1 and float(off.max()) < 0.2, (off.max(), p95)  # measured: 1–3 cm
 
 
 def test_scans_were_recorded(run) -> None:

@@ -169,7 +169,7 @@ def test_the_robot_moved_along_the_autopilots_plan(run) -> None:
     off = point_segment_distance(xy[:, 0], xy[:, 1], route_segments(routes)).min(axis=1)
     # the true pose follows the planned routes (the estimate it steers by is within centimetres)
     p95 = float(np.percentile(off, 95))
-    assert p95 < 0.1 and float(off.max()) < 0.2, (off.max(), p95)  # measured: 1–3 cm
+    assert p95 < 0.1 and float(off.max()) < 0.2, (off.max(), p95)  # measured: at most 2.0–3.3 cm
 
 
 def test_scans_were_recorded(run) -> None:

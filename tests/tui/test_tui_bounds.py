@@ -127,6 +127,11 @@ async def test_vertices_by_keys_become_the_session_and_autopilot_bounds(backend,
             p = backend.sim.true_pose()
             assert distance_outside(p.x, p.y, expected) <= backend.config.safety.bounds_margin_m
         assert session.stats().distance_m > 0.05
+        survey.refresh_view()
+        await pilot.pause()
+        assert _view(panel) == view  # the robot stayed in view: the same characters
+        # shown while it drives
+        assert _line(panel, r0 - 3)[c0 - 6] == "●" and _line(panel, r0 + 3)[c0 + 7] == "●"
         path = session.stop_recording()
         await pilot.press("ctrl+q")
     with open_bag(path) as bag:

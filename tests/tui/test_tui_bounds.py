@@ -148,6 +148,7 @@ async def test_a_click_on_the_map_adds_a_vertex_where_it_was_clicked(backend, ap
         for col, row in cells:
             await pilot.click(offset=(region.x + col, region.y + row))
         await pilot.click(offset=(region.right + 3, region.y + 2))  # the status panel: not the map
+        await pilot.click("#dialog", offset=(2, 1))  # the editor's own panel: not the map either
         await pilot.pause()
         expected = [_metres(view, col, row) for col, row in cells]
         assert _same(editor.draft.vertices, expected)

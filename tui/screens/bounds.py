@@ -182,6 +182,8 @@ class BoundsScreen(ModalScreen[Any]):
 
     def on_click(self, event: events.Click) -> None:
         """A click on the map adds a vertex at the character clicked (and moves the cursor there)."""
+        if event.widget is not self:  # on the editor's panel, which may lie over the map
+            return
         point = self.map_panel.point_at(event.screen_x, event.screen_y)
         if point is None:
             return

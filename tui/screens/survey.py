@@ -243,7 +243,7 @@ class SurveyScreen(Screen[None]):
             rows = [ap_row_view(r) for r in self.session.aggregates.ap_rows()]
             table.update_rows(rows)
         self._update_grid(stats)
-        map_panel.set_outline(self._pilot.bounds if self.autopilot and self._pilot is not None
+        map_panel.set_outline(getattr(self._pilot, "bounds", None) if self.autopilot
                               else getattr(self.session, "autopilot_bounds", None))
         pose = stats.pose
         signature = (

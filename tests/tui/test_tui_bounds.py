@@ -14,7 +14,7 @@ from rich.text import Text
 from pipeline.bagread import open_bag, read_survey_events
 from robot.supervision import distance_outside
 from tests.tui.conftest import advance
-from tui.render import View
+from tui.render import MapScene, View, render_map
 from tui.screens.bounds import BoundsDraft, BoundsScreen, polygon_problem
 from tui.screens.survey import SurveyScreen
 from tui.widgets.map_panel import MapPanel
@@ -85,6 +85,21 @@ def test_polygon_problems() -> None:
     assert polygon_problem(spike) == "the bounds fold back on themselves at vertex 2"
     draft = BoundsDraft()
     assert draft.add((1.0, 1.0)) == "" and draft.add((1.0, 1.0)).startswith("a vertex is there already")
+
+
+def test_polygons_are_drawn_with_line_characters() -> None:
+    # a 10 m square view at 40 × 20 characters: 0.25 m a column, 0.5 m a row, (0, 10) top left
+    triangle = [(1.1, 1.1), (8.9, 1.1), (5.1, 8.9)]
+    rows = render_map(MapScene(bounds=(0.0, 0.0, 10.0, 10.0), outline=triangle), 40, 20).plain.split("\n")
+    assert rows[17][4] == "●" and rows[17][35] == "●" and rows[2][20] == "●"  # (x / 0.25, (10 - y) / 0.5)
+    assert set(rows[17][5:35]) == {"─"}  # the base
+    assert rows[10][12] == "╱" and rows[10][28] == "╲"  # the sides at y = 5: x ≈ 3.1 and 7.0
+    # a draft is open until closed: no edge from its last vertex back to its first
+    open_rows = render_map(MapScene(bounds=(0.0, 0.0, 10.0, 10.0), draft=triangle), 40, 20).plain.split("\n")
+    assert open_rows[10][12] == " " and open_rows[10][28] == "╲"
+    shut = render_map(MapScene(bounds=(0.0, 0.0, 10.0, 10.0), draft=triangle, draft_closed=True,
+                               cursor=(5.1, 5.1)), 40, 20).plain.split("\n")
+    assert shut[10][12] == "╱" and shut[9][20] == "╋"
 
 
 async def test_vertices_by_keys_become_the_session_and_autopilot_bounds(backend, app_factory,

@@ -46,7 +46,7 @@ from robot.autopilot import Autopilot
 from robot.clock import SimClock
 from robot.config import Config, replace_section
 from robot.factory import build_session
-from robot.recorder import BagRecorder, bag_size
+from robot.recorder import bag_size
 from robot.runner import run_fast
 
 STAGES = {
@@ -78,14 +78,15 @@ def main() -> None:
                 calls[name] += 1
         return wrapper
 
-    original_write = BagRecorder.write
-    BagRecorder.write = timed("serialize", original_write)  # type: ignore[method-assign]
     try:
         with tempfile.TemporaryDirectory() as tmp:
             parts = build_session(config, SimClock())
             session, sim = parts.session, parts.sim
             for name in STAGES:
                 setattr(session, name, timed(name, getattr(session, name)))
+            for name in ("_record", "_record_cdr"):  # message building + serialization + queueing
+                if hasattr(session, name):
+                    setattr(session, name, timed("serialize", getattr(session, name)))
             session.start()
             pilot = Autopilot.for_session(session)
             pilot.poll = timed("autopilot", pilot.poll)  # type: ignore[method-assign]
@@ -110,7 +111,7 @@ def main() -> None:
             with bagread.open_bag(out) as bag:
                 live = ate(bagread.read_trajectory(bag, "survey"), bagread.read_ground_truth(bag))
     finally:
-        BagRecorder.write = original_write  # type: ignore[method-assign]
+        pass
 
     callbacks = sum(spent[n] for n in STAGES)
     rows = [

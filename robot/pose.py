@@ -12,9 +12,11 @@ falls back on odometry for that scan and `status()` says why.
 from __future__ import annotations
 
 import copy
+import math
 import threading
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,13 +25,41 @@ from pipeline.grid import GridSpec
 from pipeline.slam.frontend import STATUS_OK, ScanMatchingSlam, ScanResult, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import deskew_at_poses, scan_points
-from pipeline.slam.se2 import wrap
+from pipeline.slam.se2 import compose, wrap
 from robot.config import Config
 from robot.devices import LaserScanData, Pose2D, PoseEstimator
 
 NS = 1e-9
 MAX_EXTRAPOLATION_S = 0.25  # beyond the newest odometry sample, at its last velocity
 HISTORY_S = 3.0
+
+
+@dataclass(frozen=True)
+class MotionFilter:
+    """Which scans the live estimator matches: one when the odometry says the robot moved or
+    turned enough since the last match, or when the last match is old; in between, the pose is
+    the odometry's prediction from the last match (map→odom unchanged), as slam_toolbox's
+    minimum_travel_distance / cartographer's motion filter do. A scan after a degraded one is
+    always matched (the estimator is recovering), and so is the first after `set_map_to_odom`.
+
+    The defaults equal the front end's keyframe spacing (`SlamParams.keyframe_distance` /
+    `keyframe_angle`), so every keyframe is still matched; measured in docs/sim-speed.md.
+    """
+
+    distance_m: float = 0.1
+    angle_rad: float = math.radians(5.0)
+    max_interval_s: float = 1.0
+
+    def due(self, last: np.ndarray, now: np.ndarray, elapsed_s: float) -> bool:
+        """Match now? `last`, `now`: odom → base_link (x, y, yaw) at the last match and now."""
+        return bool(
+            elapsed_s >= self.max_interval_s
+            or math.hypot(now[0] - last[0], now[1] - last[1]) >= self.distance_m
+            or abs(wrap(now[2] - last[2])) >= self.angle_rad
+        )
+
+
+LIVE_MOTION_FILTER = MotionFilter()
 
 
 class ScanMatchEstimator:
@@ -40,6 +70,8 @@ class ScanMatchEstimator:
         laser_mount: base_link → laser (the RPLIDAR's place on the robot).
         prior_map: a saved map to match against from the first scan on (a site's floor map,
             `robot.sitelocalize`); None: the map starts empty and the first scan defines it.
+        motion_filter: match only the scans it lets through (the others are predicted from
+            odometry); None: match every scan.
     """
 
     name = "lidar"
@@ -49,8 +81,10 @@ class ScanMatchEstimator:
         params: SlamParams | None = None,
         laser_mount: Pose2D | None = None,
         prior_map: OccupancyGrid | None = None,
+        motion_filter: MotionFilter | None = None,
     ) -> None:
         self.slam = ScanMatchingSlam(params or SlamParams())
+        self.motion_filter = motion_filter
         if prior_map is not None:
             self.slam.grid = prior_map
         mount = laser_mount or Pose2D(0.0, 0.0, 0.0)
@@ -64,7 +98,10 @@ class ScanMatchEstimator:
         self._map_to_odom = np.zeros(3)
         self._status = "waiting for the first scan"
         self._last: ScanResult | None = None
-        self.scans = 0
+        self._last_pose: np.ndarray | None = None  # map → base_link at the latest scan
+        self._matched_at: tuple[float, np.ndarray] | None = None  # (scan s, odom) of the last match
+        self.scans = 0  # matched (processed by the front end)
+        self.skipped_scans = 0  # predicted from odometry by the motion filter
         self.degraded_scans = 0
 
     # ------------------------------------------------------------------ PoseEstimator
@@ -82,15 +119,6 @@ class ScanMatchEstimator:
 
     def update_scan(self, scan: LaserScanData) -> Pose2D | None:
         """Match one scan; returns the new map→odom when the lidar changed it, else None."""
-        sp = scan_points(
-            scan.ranges,
-            scan.angle_min,
-            scan.angle_increment,
-            scan.range_min,
-            scan.range_max,
-            scan.time_increment,
-            self.slam.params.max_range,
-        )
         with self._lock:
             history = np.array(self._odom, dtype=float) if self._odom else None
             origin = self._origin_ns
@@ -100,13 +128,26 @@ class ScanMatchEstimator:
             with self._lock:
                 self._status = "waiting for odometry"
             return None
+        lookup = _odom_lookup(history)
         scan_s = (scan.stamp_ns - origin) * NS
-        ref = scan_s + max(0, sp.beams - 1) * scan.time_increment  # the last beam's time
-        poses = _odom_lookup(history)(np.concatenate([[ref], scan_s + sp.times]))  # one lookup
+        ref = scan_s + max(0, len(scan.ranges) - 1) * scan.time_increment  # the last beam's time
+        if self._skip(lookup, ref):
+            return None
+        sp = scan_points(
+            scan.ranges,
+            scan.angle_min,
+            scan.angle_increment,
+            scan.range_min,
+            scan.range_max,
+            scan.time_increment,
+            self.slam.params.max_range,
+        )
+        poses = lookup(np.concatenate([[ref], scan_s + sp.times]))  # one lookup
         odom_ref = poses[0]
         points = deskew_at_poses(sp.points, odom_ref, poses[1:], self.laser_mount)
         with self._match_lock:
             result = self.slam.process(points, odom_ref, self.laser_mount[:2])
+        degraded = result.status.startswith("degraded")
         with self._lock:
             # np.allclose(atol=1e-9) written out (a tenth of its cost)
             changed = bool(np.any(np.abs(result.map_to_odom - self._map_to_odom)
@@ -114,10 +155,27 @@ class ScanMatchEstimator:
             self._map_to_odom = result.map_to_odom
             self._status = result.status if result.status != "initialising" else STATUS_OK
             self._last = result
+            self._last_pose = result.pose
+            self._matched_at = None if degraded else (ref, odom_ref)
             self.scans += 1
-            if result.status.startswith("degraded"):
+            if degraded:
                 self.degraded_scans += 1
         return _pose2d(result.map_to_odom) if changed else None
+
+    def _skip(self, lookup: Callable[[np.ndarray], np.ndarray], ref_s: float) -> bool:
+        """The motion filter's verdict for a scan ending at `ref_s`; a skipped scan's pose is the
+        odometry's prediction (map→odom ∘ odom at its last beam)."""
+        mf = self.motion_filter
+        with self._lock:
+            last = self._matched_at
+            if mf is None or last is None:
+                return False
+            odom_ref = lookup(np.array([ref_s]))[0]
+            if mf.due(last[1], odom_ref, ref_s - last[0]):
+                return False
+            self._last_pose = compose(self._map_to_odom, odom_ref)
+            self.skipped_scans += 1
+        return True
 
     def map_to_odom(self) -> Pose2D:
         """Current map → odom transform."""
@@ -131,6 +189,7 @@ class ScanMatchEstimator:
         with self._match_lock, self._lock:
             self.slam.map_to_odom = m2o.copy()
             self._map_to_odom = m2o
+            self._matched_at = None  # match the next scan from there
 
     def status(self) -> str:
         """ "ok", or "degraded: <why>" for the latest scan."""
@@ -151,7 +210,7 @@ class ScanMatchEstimator:
     def last_pose(self) -> Pose2D | None:
         """map → base_link at the latest scan, or None before the first."""
         with self._lock:
-            return None if self._last is None else _pose2d(self._last.pose)
+            return None if self._last_pose is None else _pose2d(self._last_pose)
 
 
 def _pose2d(p: np.ndarray) -> Pose2D:
@@ -197,5 +256,5 @@ def make_pose_estimator(config: Config, laser_mount: Pose2D | None = None) -> Po
     if choice == "lidar":
         if config.lidar.backend == "none":
             raise InputError("config [lidar] pose_estimator = 'lidar' needs a lidar (backend is 'none')")
-        return ScanMatchEstimator(laser_mount=laser_mount)
+        return ScanMatchEstimator(laser_mount=laser_mount, motion_filter=LIVE_MOTION_FILTER)
     raise InputError(f"config [lidar] pose_estimator: unknown {choice!r} (choose auto, lidar or odom)")

@@ -32,6 +32,8 @@ from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
 from pipeline import schema
 from pipeline.errors import BagError, InputError
@@ -233,14 +235,12 @@ class BagRecorder:
         pending = self._queue
         while True:
             stopping = self._stop.is_set()  # read before draining: nothing queued before close is lost
-            batch: dict[str, int] = {}
-            n = 0
-            while pending and n < 2048:
-                topic, t_ns, data = pending.popleft()
-                writer.write(conns[topic], t_ns, data)
-                batch[topic] = batch.get(topic, 0) + 1
-                n += 1
-            if batch:
+            rows = [pending.popleft() for _ in range(min(len(pending), 2048))]
+            if rows:
+                write_rows(writer, conns, rows)
+                batch: dict[str, int] = {}
+                for topic, _, _ in rows:
+                    batch[topic] = batch.get(topic, 0) + 1
                 with self._lock:
                     for topic, k in batch.items():
                         self._counts.written[topic] += k
@@ -253,6 +253,29 @@ class BagRecorder:
                     self._counts.commits += 1
             if not pending:
                 self._stop.wait(_POLL_S)
+
+
+def write_rows(writer: Writer, conns: dict[str, Any], rows: list[tuple[str, int, bytes]]) -> None:
+    """`writer.write` of each (topic, t_ns, data) row, in order. sqlite3 without compression:
+    one `executemany` for all rows (the same INSERTs as rosbags' `Sqlite3Writer.write`, a third
+    of the writer thread's CPU), with the `Writer`'s own bookkeeping (counts, first/last stamp)
+    updated as its `write` would; anything else row by row through `writer.write`."""
+    store = writer.storage
+    if not (isinstance(store, Sqlite3Writer) and writer.compression_mode == CompressionMode.NONE):
+        for topic, t_ns, data in rows:
+            writer.write(conns[topic], t_ns, data)
+        return
+    ids = [conns[topic].id for topic, _, _ in rows]
+    store.cursor.executemany(
+        "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)",
+        [(cid, t_ns, data) for cid, (_, t_ns, data) in zip(ids, rows, strict=True)],
+    )
+    counts = writer.counts
+    for cid in ids:
+        counts[cid] += 1
+    stamps = [t_ns for _, t_ns, _ in rows]
+    writer.min_timestamp = min(writer.min_timestamp, min(stamps))
+    writer.max_timestamp = max(writer.max_timestamp, max(stamps))
 
 
 class _Durability:

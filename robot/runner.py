@@ -310,15 +310,13 @@ def headless_survey(
         session.start_recording(out)
         run_fast(sim, session, duration_s, on_step=step)
         stats = session.stats()
+        recorder = session.recorder
     finally:
         parts.close()
         uninstall()
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    from rosbags.rosbag2 import Reader
-
-    with Reader(out) as reader:
-        messages = {c.topic: c.msgcount for c in reader.connections}
+    messages = _message_counts(out, recorder)
     n_reach = int(reachable.sum())
     cov = session.aggregates.coverage()
     return SurveyResult(
@@ -350,3 +348,15 @@ def headless_survey(
         quality=session.aggregates.quality().as_dict(),
         time_to_target_s=session.aggregates.time_to_target_s(),
     )
+
+
+def _message_counts(bag: Path, recorder: Any) -> dict[str, int]:
+    """Messages per topic of the closed bag: the recorder's written counts when it wrote the
+    whole bag (what rosbags' Reader would list, without parsing metadata.yaml's QoS profiles:
+    ≈ 1 s of YAML), else read from the bag."""
+    if recorder is not None and recorder.path == bag and recorder.error is None:
+        return recorder.counts().written
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}

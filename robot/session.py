@@ -29,7 +29,7 @@ from pipeline import schema
 from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
 from pipeline.grid import CoverageQuality, GridSpec
-from robot import rosmsg
+from robot import cdr, rosmsg
 from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
 from robot.config import Config
@@ -63,6 +63,12 @@ NS_PER_S = 1_000_000_000
 _POSE_HISTORY_S = 60.0
 _BATTERY_PERIOD_NS = NS_PER_S  # /battery at 1 Hz (the board reports 25 Hz)
 _DRIFT_PERIOD_NS = NS_PER_S // 10  # drift against ground truth is sampled at 10 Hz
+# The sensor-rate topics' bytes straight from templates (robot/cdr.py: the same bytes as rosmsg)
+_ODOM_CDR = cdr.odometry_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
+_ODOM_TF_CDR = cdr.planar_tf_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
+_MAP_TF_CDR = cdr.planar_tf_encoder(schema.MAP_FRAME, schema.ODOM_FRAME)
+_POSE_CDR = cdr.pose_stamped_encoder(schema.MAP_FRAME)
+_IMU_CDR = cdr.imu_encoder(schema.IMU_FRAME)
 _LINK_CHECK_NS = NS_PER_S // 2  # how often the control loop looks at the WiFi scanner's link
 _DEFAULT_AREA = ((-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0))
 
@@ -329,6 +335,16 @@ class SurveySession:
             if rec is not None:
                 rec.write(topic, t_ns, msg_factory())
 
+    def _record_cdr(self, topic: str, t_ns: int, encode: Callable[[], bytes]) -> None:
+        """`_record` for a message already in CDR bytes (robot/cdr.py)."""
+        rec = self._recorder
+        if rec is None:
+            return
+        with self._rec_lock:
+            rec = self._recorder
+            if rec is not None:
+                rec.write_raw(topic, t_ns, encode())
+
     def _record_event(self, kind: str, label: str = "", data: str = "", pose: Pose2D | None = None) -> None:
         t = self.clock.now_ns()
         p = self._map_pose if pose is None else pose
@@ -398,7 +414,7 @@ class SurveySession:
             if decision.twist != ZERO_TWIST and self.motion_hold() is not None:
                 decision = SafetyDecision(ZERO_TWIST, "hold")
             self.devices.base.send_velocity(decision.twist)
-            self._record("/cmd_vel", now, lambda: rosmsg.twist(decision.twist))
+            self._record_cdr("/cmd_vel", now, lambda: cdr.twist(decision.twist))
         if state is not None and (state.raw_axes or state.raw_buttons):
             self._record("/joy", now, lambda: rosmsg.joy(now, state.raw_axes, state.raw_buttons))
         if decision.reason != self._last_reason:
@@ -784,7 +800,7 @@ class SurveySession:
         elif isinstance(report, ImuReport):
             with self._lock:
                 self.odometry.update_imu(report)
-            self._record("/imu/data_raw", report.stamp_ns, lambda: rosmsg.imu(report))
+            self._record_cdr("/imu/data_raw", report.stamp_ns, lambda: _IMU_CDR(report))
         elif isinstance(report, SpeedReport):
             self._battery_v = report.battery_v
             t = report.stamp_ns
@@ -808,10 +824,9 @@ class SurveySession:
             self._pose_t.popleft()
             self._pose_p.popleft()
         t = sample.stamp_ns
-        self._record("/odom", t, lambda: rosmsg.odometry(t, sample.pose, sample.twist))
-        self._record("/tf", t, lambda: rosmsg.tf_message(
-            [rosmsg.planar_transform(t, schema.ODOM_FRAME, schema.BASE_FRAME, sample.pose)]))
-        self._record("/survey/pose", t, lambda: rosmsg.pose_stamped(t, map_pose))
+        self._record_cdr("/odom", t, lambda: _ODOM_CDR(t, sample.pose, sample.twist))
+        self._record_cdr("/tf", t, lambda: _ODOM_TF_CDR(t, sample.pose))
+        self._record_cdr("/survey/pose", t, lambda: _POSE_CDR(t, map_pose))
 
     def pose_at(self, t_ns: int) -> Pose2D | None:
         """The /survey/pose nearest in time to `t_ns` (None before the first odometry)."""
@@ -864,11 +879,10 @@ class SurveySession:
         if matched is not None:  # the scan matcher's pose: the stuck rule's LiDAR test
             self.supervision.lidar_pose(scan.stamp_ns, matched.x, matched.y)
         t = scan.stamp_ns
-        self._record("/tf", t, lambda: rosmsg.tf_message(
-            [rosmsg.planar_transform(t, schema.MAP_FRAME, schema.ODOM_FRAME, m2o)]))
+        self._record_cdr("/tf", t, lambda: _MAP_TF_CDR(t, m2o))
 
     def _on_ground_truth(self, gt: GroundTruth) -> None:
-        self._record("/sim/ground_truth", gt.stamp_ns, lambda: rosmsg.ground_truth(gt))
+        self._record_cdr("/sim/ground_truth", gt.stamp_ns, lambda: cdr.ground_truth(gt))
         self._true_pose = gt.pose
         if self._drift_ns is not None and gt.stamp_ns - self._drift_ns < _DRIFT_PERIOD_NS:
             return

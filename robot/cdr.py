@@ -19,9 +19,11 @@ import math
 import struct
 from collections.abc import Callable
 
+import numpy as np
+
 from pipeline import schema
 from robot import rosmsg
-from robot.devices import GroundTruth, ImuReport, Pose2D, Twist
+from robot.devices import GroundTruth, ImuReport, LaserScanData, Pose2D, Twist
 
 NS_PER_S = 1_000_000_000
 _ENCAPSULATION = 4  # bytes before the CDR payload
@@ -129,6 +131,28 @@ def imu_encoder(frame_id: str = schema.IMU_FRAME) -> Callable[[ImuReport], bytes
         vec.pack_into(buf, gyro_at, float(g[0]), float(g[1]), float(g[2]))
         vec.pack_into(buf, accel_at, float(a[0]), float(a[1]), float(a[2]))
         return bytes(buf)
+
+    return encode
+
+
+def laser_scan_encoder(frame_id: str = schema.LASER_FRAME) -> Callable[[LaserScanData], bytes]:
+    """scan → the bytes of `rosmsg.laser_scan(scan, frame_id)` (variable length: the two float32
+    arrays follow seven float32 fields, all 4-byte aligned)."""
+    frame = frame_id.encode() + b"\0"
+    head = struct.Struct(f"<4siII{len(frame)}s{(-(12 + len(frame))) % 4}x7fI")
+    encapsulation = _TWIST_HEADER
+    count = struct.Struct("<I")
+
+    def encode(scan: LaserScanData) -> bytes:
+        sec, nanosec = divmod(int(scan.stamp_ns), NS_PER_S)
+        ranges = np.asarray(scan.ranges, dtype="<f4")
+        intensities = np.asarray(scan.intensities, dtype="<f4")
+        return b"".join((
+            head.pack(encapsulation, sec, nanosec, len(frame), frame, float(scan.angle_min),
+                      float(scan.angle_max), float(scan.angle_increment), float(scan.time_increment),
+                      float(scan.scan_time), float(scan.range_min), float(scan.range_max), len(ranges)),
+            ranges.tobytes(), count.pack(len(intensities)), intensities.tobytes(),
+        ))
 
     return encode
 

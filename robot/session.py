@@ -69,6 +69,7 @@ _ODOM_TF_CDR = cdr.planar_tf_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
 _MAP_TF_CDR = cdr.planar_tf_encoder(schema.MAP_FRAME, schema.ODOM_FRAME)
 _POSE_CDR = cdr.pose_stamped_encoder(schema.MAP_FRAME)
 _IMU_CDR = cdr.imu_encoder(schema.IMU_FRAME)
+_SCAN_CDR = cdr.laser_scan_encoder(schema.LASER_FRAME)
 _LINK_CHECK_NS = NS_PER_S // 2  # how often the control loop looks at the WiFi scanner's link
 _DEFAULT_AREA = ((-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0))
 
@@ -865,7 +866,7 @@ class SurveySession:
     def _on_lidar(self, scan: LaserScanData) -> None:
         self._latest_scan = self.feed.scan = scan
         self.supervision.lidar_scan(scan.stamp_ns)
-        self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
+        self._record_cdr("/scan", scan.stamp_ns, lambda: _SCAN_CDR(scan))
         try:
             correction = self.estimator.update_scan(scan)
         except Exception as exc:

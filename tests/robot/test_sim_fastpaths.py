@@ -1,10 +1,13 @@
 """The fast paths of `simulate` (docs/sim-speed.md) against the straightforward ones.
 
-* CDR templates (robot/cdr.py): byte for byte `serialize_cdr(robot.rosmsg.…)` on random values;
+* CDR templates (robot/cdr.py, LaserScan included): byte for byte `serialize_cdr(robot.rosmsg.…)`
+  on random values;
 * the recorder's batched sqlite3 INSERTs: the same rows, counts and metadata as row by row;
 * a whole short headless survey (odometry pose: the simulator, the session and the bag without
   the scan matcher): per-topic digests of every message equal those of commit c2b4348, the tree
   before the speed-up (`python /tmp/digest.py` there, see `_survey_digests`);
+* the simulated lidar's nearest-hit reduction: tests/robot/test_sim_lidar.py (brute force) and the
+  /scan digest below;
 * the message counts `simulate` reports come from the recorder, equal to what rosbags reads.
 """
 
@@ -16,13 +19,14 @@ import random
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline import schema
 from robot import cdr, rosmsg
 from robot.config import Config, replace_section
-from robot.devices import GroundTruth, ImuReport, Pose2D, Twist
+from robot.devices import GroundTruth, ImuReport, LaserScanData, Pose2D, Twist
 from robot.recorder import BagRecorder
 from robot.runner import headless_survey
 
@@ -66,6 +70,21 @@ def test_cdr_templates_are_the_bytes_rosbags_serializes() -> None:
         assert enc(t, pose, tw) == _serialized(rosmsg.odometry(t, pose, tw, name), "nav_msgs/msg/Odometry")
         assert cdr.pose_stamped_encoder(name)(t, pose) == _serialized(rosmsg.pose_stamped(t, pose, name),
                                                                       schema.POSE_STAMPED)
+
+
+def test_laser_scan_template_is_the_bytes_rosbags_serializes() -> None:
+    rng = np.random.default_rng(5)
+    for frame in ("laser", "", "l", "la", "las", "laser_x"):  # every padding before the floats
+        enc = cdr.laser_scan_encoder(frame)
+        for n in (0, 1, 7, 3200):
+            r = (rng.random(n) * 10).astype(np.float32)
+            r[::5] = np.inf
+            intensities = np.where(np.isfinite(r), 47.0, 0.0).astype(np.float32)
+            scan = LaserScanData(int(rng.integers(0, 2**31 * 10**9)), -math.pi, math.pi,
+                                 2 * math.pi / max(n, 1), 1e-4 / 3, 0.1, 0.05, 30.0, r, intensities)
+            assert enc(scan) == _serialized(rosmsg.laser_scan(scan, frame), schema.LASER_SCAN)
+        no_intensities = LaserScanData(5, -1.0, 1.0, 0.1, 0.0, 0.1, 0.05, 30.0, np.ones(4, np.float32))
+        assert enc(no_intensities) == _serialized(rosmsg.laser_scan(no_intensities, frame), schema.LASER_SCAN)
 
 
 def _rows(db: Path) -> list[tuple]:

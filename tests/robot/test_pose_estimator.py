@@ -12,7 +12,7 @@ from pipeline.slam.se2 import compose, relative
 from pipeline.slam.synthetic import office_room, scan_at
 from robot.config import Config, replace_section
 from robot.devices import LaserScanData, Pose2D, PoseEstimator
-from robot.pose import ScanMatchEstimator, make_pose_estimator
+from robot.pose import LIVE_MOTION_FILTER, ScanMatchEstimator, make_pose_estimator
 
 MOUNT = np.array([0.0435, 0.0, 0.0])
 BEAMS = 1600
@@ -101,3 +101,74 @@ def test_scans_before_any_odometry_wait_for_it():
     last = est.last_pose()
     assert est.status() == "ok"
     assert math.hypot(last.x - start[0], last.y - start[1]) < 0.01  # the map is in the odometry's frame
+
+
+# ---------------------------------------------------------------- the live motion filter
+def _filtered() -> ScanMatchEstimator:
+    return ScanMatchEstimator(laser_mount=Pose2D(*MOUNT), motion_filter=LIVE_MOTION_FILTER)
+
+
+def test_the_config_s_estimator_uses_the_live_motion_filter():
+    est = make_pose_estimator(Config())
+    assert isinstance(est, ScanMatchEstimator) and est.motion_filter == LIVE_MOTION_FILTER
+    assert ScanMatchEstimator().motion_filter is None  # the class alone matches every scan
+    mf = LIVE_MOTION_FILTER
+    last = np.array([1.0, 2.0, 3.1])
+    assert not mf.due(last, last + [0.099 * 0.6, 0.099 * 0.8, 0.0], 0.5)
+    assert mf.due(last, last + [0.1 * 0.6, 0.1 * 0.8 + 1e-9, 0.0], 0.5)
+    assert mf.due(np.array([0, 0, math.pi - 0.04]), np.array([0, 0, -math.pi + 0.05]), 0.0)  # 5.2° across ±π
+    assert not mf.due(last, last + [0.0, 0.0, math.radians(4.9)], 0.99) and mf.due(last, last, 1.0)
+
+
+def test_motion_filter_matches_when_moved_and_predicts_in_between():
+    """2 cm and 0.3° per scan: a match every 5th scan (≥ 10 cm); the scans in between return None,
+    leave map→odom alone and report the odometry's prediction as their pose."""
+    est = _filtered()
+    rng = np.random.default_rng(4)
+    n = 31
+    true = np.column_stack([1.5 + 0.02 * np.arange(n), np.full(n, 4.0), 0.005 * np.arange(n)])
+    odom = true[0] + (true - true[0]) * np.array([1.03, 1.0, 1.0])  # wheels over-count 3 %
+    matched = []
+    for i in range(n):
+        t = i * 100_000_000
+        est.update_odom(t, Pose2D(*odom[i]))
+        scans_before, m2o_before = est.scans, est.map_to_odom()
+        changed = est.update_scan(_scan(t, true[i], rng))
+        if est.scans > scans_before:
+            matched.append(i)
+        else:
+            assert changed is None and est.map_to_odom() == m2o_before
+            m2o = np.array([m2o_before.x, m2o_before.y, m2o_before.yaw])
+            last = est.last_pose()
+            np.testing.assert_allclose([last.x, last.y, last.yaw], compose(m2o, odom[i]), atol=1e-12)
+    assert matched == list(range(0, n, 5))
+    assert est.scans + est.skipped_scans == n and est.skipped_scans == n - len(matched)
+    m2o = est.map_to_odom()
+    pose = compose(np.array([m2o.x, m2o.y, m2o.yaw]), odom[-1])
+    assert math.hypot(*(odom[-1][:2] - true[-1][:2])) > 0.017
+    assert math.hypot(*(pose[:2] - true[-1][:2])) < 0.006  # the over-counted travel corrected
+
+
+def test_motion_filter_still_matches_a_standing_robot_each_second_and_after_a_dropout():
+    est = _filtered()
+    rng = np.random.default_rng(6)
+    pose = np.array([2.0, 5.0, 0.3])
+    for i in range(25):  # 2.5 s standing still: matched at 0, 1.0 and 2.0 s
+        est.update_odom(i * 100_000_000, Pose2D(*pose))
+        est.update_scan(_scan(i * 100_000_000, pose, rng, dropout=0.995 if i == 12 else 0.0))
+    # the dropout at 1.2 s was not due (0.2 s after the 1.0 s match): skipped, never degraded
+    assert est.degraded_scans == 0 and est.scans == 3
+    est = _filtered()
+    for i in range(4):  # standing still again, 0.1 s apart
+        t = i * 100_000_000
+        est.update_odom(t, Pose2D(*pose))
+        if i == 0:
+            est.update_scan(_scan(t, pose, rng))
+            est.set_map_to_odom(Pose2D(0.0, 0.0, 0.0))  # a placement: the next scan is matched
+        elif i == 1:
+            est.update_scan(_scan(t, pose, rng, dropout=0.995))
+        else:
+            est.update_scan(_scan(t, pose, rng))
+    # 0: matched; 1: matched after set_map_to_odom (a dropout: degraded); 2: matched after the
+    # degraded one; 3: skipped (not moved, 0.1 s after a good match)
+    assert (est.scans, est.degraded_scans, est.skipped_scans) == (3, 1, 1)

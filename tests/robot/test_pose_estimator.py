@@ -114,10 +114,10 @@ def test_the_config_s_estimator_uses_the_live_motion_filter():
     assert ScanMatchEstimator().motion_filter is None  # the class alone matches every scan
     mf = LIVE_MOTION_FILTER
     last = np.array([1.0, 2.0, 3.1])
-    assert not mf.due(last, last + [0.099 * 0.6, 0.099 * 0.8, 0.0], 0.5)
-    assert mf.due(last, last + [0.1 * 0.6, 0.1 * 0.8 + 1e-9, 0.0], 0.5)
+    assert not mf.due(last, last + np.array([0.099 * 0.6, 0.099 * 0.8, 0.0]), 0.5)
+    assert mf.due(last, last + np.array([0.1 * 0.6, 0.1 * 0.8 + 1e-9, 0.0]), 0.5)
     assert mf.due(np.array([0, 0, math.pi - 0.04]), np.array([0, 0, -math.pi + 0.05]), 0.0)  # 5.2° across ±π
-    assert not mf.due(last, last + [0.0, 0.0, math.radians(4.9)], 0.99) and mf.due(last, last, 1.0)
+    assert not mf.due(last, last + np.array([0.0, 0.0, math.radians(4.9)]), 0.99) and mf.due(last, last, 1.0)
 
 
 def test_motion_filter_matches_when_moved_and_predicts_in_between():

@@ -295,9 +295,10 @@ def headless_survey(
 
     def step(t_ns: int) -> None:
         p = sim.true_pose()
-        ix, iy, inside = spec.index(np.array([p.x]), np.array([p.y]))
-        if inside[0]:
-            visited[iy[0], ix[0]] = True
+        ix = math.floor((p.x - spec.x0) / spec.cell)  # spec.index of one point, without arrays
+        iy = math.floor((p.y - spec.y0) / spec.cell)
+        if 0 <= ix < spec.nx and 0 <= iy < spec.ny:
+            visited[iy, ix] = True
         if on_progress is not None and (t_ns - t0_ns) % NS_PER_S < control_period_ns(session):
             on_progress((t_ns - t0_ns) / NS_PER_S)
 

@@ -11,8 +11,7 @@ The laser frame sits at (0.0435, 0, 0.11) in base_link (URDF of the X3).
 
 Ray casting is polar and vectorised: each segment covers an interval of beam indices as seen
 from the origin; the distance to the segment's line is evaluated only for those beams, and the
-nearest per beam wins (a sort and `np.minimum.reduceat`). Cost grows with what is in view, not
-beams × segments.
+nearest per beam wins (`np.minimum.at`). Cost grows with what is in view, not beams × segments.
 """
 
 from __future__ import annotations
@@ -105,13 +104,7 @@ def cast_rays(
         r = cr[piece] / denom
     ok = (r > 0) & (r <= range_max)
     jk, rk = j[ok], r[ok]
-    if len(jk):
-        # the nearest hit per beam: np.minimum.at(ranges, jk, rk), 4× faster as a sort and a
-        # reduceat (ufunc.at took 1.2 ms a revolution on the office's ranges)
-        order = np.argsort(jk, kind="stable")
-        js = jk[order]
-        starts = np.flatnonzero(np.concatenate([[True], js[1:] != js[:-1]]))
-        ranges[js[starts]] = np.minimum.reduceat(rk[order], starts)
+    np.minimum.at(ranges, jk, rk)
     if incidence is not None:  # the winner of each beam: its range equals the beam's minimum
         won = np.flatnonzero(ok)[rk == ranges[jk]]  # indices into the pieces
         incidence[:] = 1.0

@@ -164,6 +164,9 @@ C2B4348_DIGESTS = {
 def _survey_digests(seconds: float, bag: Path) -> tuple[dict[str, tuple[int, str]], dict[str, int]]:
     cfg = replace_section(replace_section(Config(), "sim", seed=3), "lidar", pose_estimator="odom")
     result = headless_survey(cfg, seconds, bag)
+    # the summary `simulate` prints, as c2b4348 computed it (the true path crossed 2 of 233 cells)
+    assert (result.path_coverage_pct, result.reachable_cells, result.scans) == (200 / 233, 233, 4)
+    assert result.distance_m == 0.4016141742601481
     digests: dict[str, hashlib._Hash] = {}
     with Reader(bag) as reader:
         for conn, t, data in reader.messages():

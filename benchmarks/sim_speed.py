@@ -70,9 +70,7 @@ def measure(duration: float, seed: int, storage: str) -> dict[str, Any]:
         session, sim = parts.session, parts.sim
         for name in CALLBACKS:
             setattr(session, name, timed(name, getattr(session, name)))
-        for name in ("_record", "_record_cdr"):  # message building + serialization + queueing
-            if hasattr(session, name):
-                setattr(session, name, timed("serialize", getattr(session, name)))
+        session._record = timed("serialize", session._record)  # message building + serialization
         session.control_tick = timed("control_tick", session.control_tick)
         set_teleop = session.set_teleop
 

@@ -327,24 +327,20 @@ class SurveySession:
         """The last 200 events, oldest first."""
         return list(self._recent_events)
 
-    def _record(self, topic: str, t_ns: int, msg_factory: Callable[[], Any]) -> None:
+    def _record(self, topic: str, t_ns: int, msg_factory: Callable[[], Any],
+                serialized: bool = False) -> None:
+        """Queue the message `msg_factory()` builds, while recording (`serialized`: it returns CDR
+        bytes, robot/cdr.py's templates)."""
         rec = self._recorder
         if rec is None:
             return
         with self._rec_lock:
             rec = self._recorder
             if rec is not None:
-                rec.write(topic, t_ns, msg_factory())
-
-    def _record_cdr(self, topic: str, t_ns: int, encode: Callable[[], bytes]) -> None:
-        """`_record` for a message already in CDR bytes (robot/cdr.py)."""
-        rec = self._recorder
-        if rec is None:
-            return
-        with self._rec_lock:
-            rec = self._recorder
-            if rec is not None:
-                rec.write_raw(topic, t_ns, encode())
+                if serialized:
+                    rec.write_raw(topic, t_ns, msg_factory())
+                else:
+                    rec.write(topic, t_ns, msg_factory())
 
     def _record_event(self, kind: str, label: str = "", data: str = "", pose: Pose2D | None = None) -> None:
         t = self.clock.now_ns()
@@ -415,7 +411,7 @@ class SurveySession:
             if decision.twist != ZERO_TWIST and self.motion_hold() is not None:
                 decision = SafetyDecision(ZERO_TWIST, "hold")
             self.devices.base.send_velocity(decision.twist)
-            self._record_cdr("/cmd_vel", now, lambda: cdr.twist(decision.twist))
+            self._record("/cmd_vel", now, lambda: cdr.twist(decision.twist), serialized=True)
         if state is not None and (state.raw_axes or state.raw_buttons):
             self._record("/joy", now, lambda: rosmsg.joy(now, state.raw_axes, state.raw_buttons))
         if decision.reason != self._last_reason:
@@ -801,7 +797,7 @@ class SurveySession:
         elif isinstance(report, ImuReport):
             with self._lock:
                 self.odometry.update_imu(report)
-            self._record_cdr("/imu/data_raw", report.stamp_ns, lambda: _IMU_CDR(report))
+            self._record("/imu/data_raw", report.stamp_ns, lambda: _IMU_CDR(report), serialized=True)
         elif isinstance(report, SpeedReport):
             self._battery_v = report.battery_v
             t = report.stamp_ns
@@ -825,9 +821,9 @@ class SurveySession:
             self._pose_t.popleft()
             self._pose_p.popleft()
         t = sample.stamp_ns
-        self._record_cdr("/odom", t, lambda: _ODOM_CDR(t, sample.pose, sample.twist))
-        self._record_cdr("/tf", t, lambda: _ODOM_TF_CDR(t, sample.pose))
-        self._record_cdr("/survey/pose", t, lambda: _POSE_CDR(t, map_pose))
+        self._record("/odom", t, lambda: _ODOM_CDR(t, sample.pose, sample.twist), serialized=True)
+        self._record("/tf", t, lambda: _ODOM_TF_CDR(t, sample.pose), serialized=True)
+        self._record("/survey/pose", t, lambda: _POSE_CDR(t, map_pose), serialized=True)
 
     def pose_at(self, t_ns: int) -> Pose2D | None:
         """The /survey/pose nearest in time to `t_ns` (None before the first odometry)."""
@@ -866,7 +862,7 @@ class SurveySession:
     def _on_lidar(self, scan: LaserScanData) -> None:
         self._latest_scan = self.feed.scan = scan
         self.supervision.lidar_scan(scan.stamp_ns)
-        self._record_cdr("/scan", scan.stamp_ns, lambda: _SCAN_CDR(scan))
+        self._record("/scan", scan.stamp_ns, lambda: _SCAN_CDR(scan), serialized=True)
         try:
             correction = self.estimator.update_scan(scan)
         except Exception as exc:
@@ -880,10 +876,10 @@ class SurveySession:
         if matched is not None:  # the scan matcher's pose: the stuck rule's LiDAR test
             self.supervision.lidar_pose(scan.stamp_ns, matched.x, matched.y)
         t = scan.stamp_ns
-        self._record_cdr("/tf", t, lambda: _MAP_TF_CDR(t, m2o))
+        self._record("/tf", t, lambda: _MAP_TF_CDR(t, m2o), serialized=True)
 
     def _on_ground_truth(self, gt: GroundTruth) -> None:
-        self._record_cdr("/sim/ground_truth", gt.stamp_ns, lambda: cdr.ground_truth(gt))
+        self._record("/sim/ground_truth", gt.stamp_ns, lambda: cdr.ground_truth(gt), serialized=True)
         self._true_pose = gt.pose
         if self._drift_ns is not None and gt.stamp_ns - self._drift_ns < _DRIFT_PERIOD_NS:
             return

@@ -5,9 +5,7 @@
 * the recorder's batched sqlite3 INSERTs: the same rows, counts and metadata as row by row;
 * a whole short headless survey (odometry pose: the simulator, the session and the bag without
   the scan matcher): per-topic digests of every message equal those of commit c2b4348, the tree
-  before the speed-up (`python /tmp/digest.py` there, see `_survey_digests`);
-* the simulated lidar's nearest-hit reduction: tests/robot/test_sim_lidar.py (brute force) and the
-  /scan digest below;
+  before the speed-up (`_survey_digests(4.0, ...)` run in an export of that commit);
 * the message counts `simulate` reports come from the recorder, equal to what rosbags reads.
 """
 

@@ -295,9 +295,10 @@ def headless_survey(
 
     def step(t_ns: int) -> None:
         p = sim.true_pose()
-        ix, iy, inside = spec.index(np.array([p.x]), np.array([p.y]))
-        if inside[0]:
-            visited[iy[0], ix[0]] = True
+        ix = math.floor((p.x - spec.x0) / spec.cell)  # spec.index of one point, without arrays
+        iy = math.floor((p.y - spec.y0) / spec.cell)
+        if 0 <= ix < spec.nx and 0 <= iy < spec.ny:
+            visited[iy, ix] = True
         if on_progress is not None and (t_ns - t0_ns) % NS_PER_S < control_period_ns(session):
             on_progress((t_ns - t0_ns) / NS_PER_S)
 
@@ -310,15 +311,13 @@ def headless_survey(
         session.start_recording(out)
         run_fast(sim, session, duration_s, on_step=step)
         stats = session.stats()
+        recorder = session.recorder
     finally:
         parts.close()
         uninstall()
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    from rosbags.rosbag2 import Reader
-
-    with Reader(out) as reader:
-        messages = {c.topic: c.msgcount for c in reader.connections}
+    messages = _message_counts(out, recorder)
     n_reach = int(reachable.sum())
     cov = session.aggregates.coverage()
     return SurveyResult(
@@ -350,3 +349,15 @@ def headless_survey(
         quality=session.aggregates.quality().as_dict(),
         time_to_target_s=session.aggregates.time_to_target_s(),
     )
+
+
+def _message_counts(bag: Path, recorder: Any) -> dict[str, int]:
+    """Messages per topic of the closed bag: the recorder's written counts when it wrote the
+    whole bag (what rosbags' Reader would list, without parsing metadata.yaml's QoS profiles:
+    ≈ 1 s of YAML), else read from the bag."""
+    if recorder is not None and recorder.path == bag and recorder.error is None:
+        return recorder.counts().written
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}

@@ -29,7 +29,7 @@ from pipeline import schema
 from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
 from pipeline.grid import CoverageQuality, GridSpec
-from robot import rosmsg
+from robot import cdr, rosmsg
 from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
 from robot.clock import Clock
 from robot.config import Config
@@ -63,6 +63,13 @@ NS_PER_S = 1_000_000_000
 _POSE_HISTORY_S = 60.0
 _BATTERY_PERIOD_NS = NS_PER_S  # /battery at 1 Hz (the board reports 25 Hz)
 _DRIFT_PERIOD_NS = NS_PER_S // 10  # drift against ground truth is sampled at 10 Hz
+# The sensor-rate topics' bytes straight from templates (robot/cdr.py: the same bytes as rosmsg)
+_ODOM_CDR = cdr.odometry_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
+_ODOM_TF_CDR = cdr.planar_tf_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
+_MAP_TF_CDR = cdr.planar_tf_encoder(schema.MAP_FRAME, schema.ODOM_FRAME)
+_POSE_CDR = cdr.pose_stamped_encoder(schema.MAP_FRAME)
+_IMU_CDR = cdr.imu_encoder(schema.IMU_FRAME)
+_SCAN_CDR = cdr.laser_scan_encoder(schema.LASER_FRAME)
 _LINK_CHECK_NS = NS_PER_S // 2  # how often the control loop looks at the WiFi scanner's link
 _DEFAULT_AREA = ((-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0))
 
@@ -321,14 +328,20 @@ class SurveySession:
         """The last 200 events, oldest first."""
         return list(self._recent_events)
 
-    def _record(self, topic: str, t_ns: int, msg_factory: Callable[[], Any]) -> None:
+    def _record(self, topic: str, t_ns: int, msg_factory: Callable[[], Any],
+                serialized: bool = False) -> None:
+        """Queue the message `msg_factory()` builds, while recording (`serialized`: it returns CDR
+        bytes, robot/cdr.py's templates)."""
         rec = self._recorder
         if rec is None:
             return
         with self._rec_lock:
             rec = self._recorder
             if rec is not None:
-                rec.write(topic, t_ns, msg_factory())
+                if serialized:
+                    rec.write_raw(topic, t_ns, msg_factory())
+                else:
+                    rec.write(topic, t_ns, msg_factory())
 
     def _record_event(self, kind: str, label: str = "", data: str = "", pose: Pose2D | None = None) -> None:
         t = self.clock.now_ns()
@@ -416,7 +429,7 @@ class SurveySession:
             if decision.twist != ZERO_TWIST and self.motion_hold() is not None:
                 decision = SafetyDecision(ZERO_TWIST, "hold")
             self.devices.base.send_velocity(decision.twist)
-            self._record("/cmd_vel", now, lambda: rosmsg.twist(decision.twist))
+            self._record("/cmd_vel", now, lambda: cdr.twist(decision.twist), serialized=True)
         if state is not None and (state.raw_axes or state.raw_buttons):
             self._record("/joy", now, lambda: rosmsg.joy(now, state.raw_axes, state.raw_buttons))
         if decision.reason != self._last_reason:
@@ -802,7 +815,7 @@ class SurveySession:
         elif isinstance(report, ImuReport):
             with self._lock:
                 self.odometry.update_imu(report)
-            self._record("/imu/data_raw", report.stamp_ns, lambda: rosmsg.imu(report))
+            self._record("/imu/data_raw", report.stamp_ns, lambda: _IMU_CDR(report), serialized=True)
         elif isinstance(report, SpeedReport):
             self._battery_v = report.battery_v
             t = report.stamp_ns
@@ -826,10 +839,9 @@ class SurveySession:
             self._pose_t.popleft()
             self._pose_p.popleft()
         t = sample.stamp_ns
-        self._record("/odom", t, lambda: rosmsg.odometry(t, sample.pose, sample.twist))
-        self._record("/tf", t, lambda: rosmsg.tf_message(
-            [rosmsg.planar_transform(t, schema.ODOM_FRAME, schema.BASE_FRAME, sample.pose)]))
-        self._record("/survey/pose", t, lambda: rosmsg.pose_stamped(t, map_pose))
+        self._record("/odom", t, lambda: _ODOM_CDR(t, sample.pose, sample.twist), serialized=True)
+        self._record("/tf", t, lambda: _ODOM_TF_CDR(t, sample.pose), serialized=True)
+        self._record("/survey/pose", t, lambda: _POSE_CDR(t, map_pose), serialized=True)
 
     def pose_at(self, t_ns: int) -> Pose2D | None:
         """The /survey/pose nearest in time to `t_ns` (None before the first odometry)."""
@@ -868,7 +880,7 @@ class SurveySession:
     def _on_lidar(self, scan: LaserScanData) -> None:
         self._latest_scan = self.feed.scan = scan
         self.supervision.lidar_scan(scan.stamp_ns)
-        self._record("/scan", scan.stamp_ns, lambda: rosmsg.laser_scan(scan))
+        self._record("/scan", scan.stamp_ns, lambda: _SCAN_CDR(scan), serialized=True)
         try:
             correction = self.estimator.update_scan(scan)
         except Exception as exc:
@@ -882,11 +894,10 @@ class SurveySession:
         if matched is not None:  # the scan matcher's pose: the stuck rule's LiDAR test
             self.supervision.lidar_pose(scan.stamp_ns, matched.x, matched.y)
         t = scan.stamp_ns
-        self._record("/tf", t, lambda: rosmsg.tf_message(
-            [rosmsg.planar_transform(t, schema.MAP_FRAME, schema.ODOM_FRAME, m2o)]))
+        self._record("/tf", t, lambda: _MAP_TF_CDR(t, m2o), serialized=True)
 
     def _on_ground_truth(self, gt: GroundTruth) -> None:
-        self._record("/sim/ground_truth", gt.stamp_ns, lambda: rosmsg.ground_truth(gt))
+        self._record("/sim/ground_truth", gt.stamp_ns, lambda: cdr.ground_truth(gt), serialized=True)
         self._true_pose = gt.pose
         if self._drift_ns is not None and gt.stamp_ns - self._drift_ns < _DRIFT_PERIOD_NS:
             return

@@ -11,6 +11,7 @@ takes, and the floor map is extended with the cells this session saw that the ma
 
 from __future__ import annotations
 
+import threading
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,9 @@ class SiteFloor:
     estimator: Any = None
     registered: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    # closed bag → None (registered) or why not; the TUI's export waits for this session's bag
+    _settled: dict[Path, str | None] = field(default_factory=dict, repr=False)
+    _settle: threading.Condition = field(default_factory=threading.Condition, repr=False)
 
     @property
     def has_map(self) -> bool:
@@ -58,11 +62,33 @@ class SiteFloor:
 
         def registered(bag: Path) -> None:
             grid_of = getattr(session.estimator, "map_grid", None)
-            info = self.register_bag(bag, grid_of() if grid_of is not None else None)
+            try:
+                info = self.register_bag(bag, grid_of() if grid_of is not None else None)
+            except Exception as exc:
+                self._settled_as(bag, str(exc) or repr(exc))
+                raise  # the session logs it; the bag stays where it was recorded
+            self._settled_as(bag, None)
             session.note("recording", f"{bag.name} registered with site {self.site.name!r}, floor "
                          f"{self.floor}, as session {info.name}")
 
         session.bag_listeners.append(registered)
+
+    def _settled_as(self, bag: Path, error: str | None) -> None:
+        with self._settle:
+            self._settled[Path(bag)] = error
+            self._settle.notify_all()
+
+    def wait_registered(self, bag: str | Path, timeout: float) -> tuple[bool, str | None]:
+        """Wait up to `timeout` s for the listener to settle a bag this session closed.
+
+        Returns:
+            (settled, error): (True, None) registered; (True, why) it could not be; (False, None)
+            not settled yet (a copy still running).
+        """
+        bag = Path(bag)
+        with self._settle:
+            self._settle.wait_for(lambda: bag in self._settled, timeout)
+            return (True, self._settled[bag]) if bag in self._settled else (False, None)
 
     def register_bag(self, bag: str | Path, live_grid: Any = None) -> Any:
         """Register a closed bag of this session with the site floor → `pipeline.site.SessionInfo`.

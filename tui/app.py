@@ -52,6 +52,7 @@ class AppOptions:
     refresh_hz: float = 12.0  # UI refresh from session.stats() snapshots (10–20 Hz)
     train_epochs: int | None = None  # None = the paper's 100 (tests use a few)
     train_patience: int | None = None  # None = the paper's early-stopping patience (5)
+    train_model: str = "auto"  # what `t` trains (train --model; tests take knn: seconds, not a minute)
     clock_text: bool = True  # wall-clock times in the log (snapshots turn them off)
     start_runner: bool = True  # False: the caller advances the simulator (tests, snapshots)
     out_dir: Path | None = None  # where CSVs/models go (default: next to the bag)

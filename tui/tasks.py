@@ -1,6 +1,7 @@
-"""The long tasks the TUI runs from thread workers: export and train.
+"""The long tasks the TUI runs from thread workers: export and train (of one bag, or of a site floor).
 
-`run_export` / `run_train` are blocking and UI-free: they call the pipeline and report through a
+`run_export` / `run_train` (and, with `drive --site`, `run_site_export` / `run_site_train`) are
+blocking and UI-free: they call the pipeline and report through a
 plain `progress(fraction, text)` callback. The app runs them in a warm child process
 (`TaskProcess`): alignment and the training loop are Python-heavy and would otherwise hold the GIL that
 the control-loop thread needs (the robot must drive smoothly while a model trains). The worker
@@ -8,7 +9,9 @@ thread only relays the child's progress (coalesced into UI messages) and termina
 when the operator cancels.
 
 Paths, one layout per survey: `<bag>` → `<bag>-dataset/<bag>.csv` (+ the exporter's `<bag>.aps.csv`,
-`<bag>.survey.json`, `<bag>.rows.csv`) → `<bag>-dataset/model/`.
+`<bag>.survey.json`, `<bag>.rows.csv`) → `<bag>-dataset/model/`. A site floor (docs/sites.md): its
+registered sessions → `floors/F/exports/floorF.csv` (what `export --site` writes) → a model per
+held-out choice in `floors/F/models/`.
 """
 
 from __future__ import annotations
@@ -69,7 +72,7 @@ def preload_pipeline() -> None:
 
 def _child(task: str, kwargs: dict[str, Any], out: Any) -> None:
     """Child process body: run one task, send progress, then the result or the error."""
-    fn = {"export": run_export, "train": run_train}[task]
+    fn = TASKS[task]
     try:
         result = fn(**kwargs, progress=lambda f, t: out.put(("progress", (f, t))))
         out.put(("done", result))
@@ -156,10 +159,10 @@ class TaskProcess:
 
     def run(self, task: str, kwargs: dict[str, Any], progress: Progress | None = None,
             cancelled: Callable[[], bool] | None = None, poll_s: float = 0.1) -> TaskResult:
-        """Run `run_export` or `run_train` (by name) in the child; blocks until it is done.
+        """Run one of `TASKS` (by name) in the child; blocks until it is done.
 
         Args:
-            task: "export" or "train".
+            task: a name of `TASKS` ("export", "train", "site_export", "site_train").
             kwargs: the task function's arguments (picklable), without `progress`.
             progress: receives the child's progress reports.
             cancelled: polled every `poll_s`; True kills the child and raises `Cancelled`.
@@ -245,6 +248,35 @@ def run_export(bag: Path, config: Config, *, out_dir: Path | None = None, method
     report(-1, f"aligning {Path(bag).name} ({method})…")
     result = export_bag(bag, csv, method=method, force=True, cell=config.survey.cell_size_m)
     report(1.0, "done")
+    return _export_result(result, {"bag": Path(bag)})
+
+
+def run_site_export(site_dir: Path, floor: int, config: Config, *, method: str = "interp",
+                    progress: Progress | None = None) -> TaskResult:
+    """Every registered session of a site floor → the floor's one merged dataset, exactly as
+    `export --site DIR --floor F` (its default output, `floors/F/exports/floorF.csv`).
+
+    Re-exporting replaces that dataset (same floor, now with the sessions registered since).
+    """
+    from pipeline.export import export_bags
+    from tui.commands.site import floor_dataset_path, site_export_bags
+
+    report = progress or (lambda f, t: None)
+    bags, exports = site_export_bags(str(site_dir), floor)
+    exports.mkdir(parents=True, exist_ok=True)
+    names = ", ".join(Path(b).name for b in bags)
+    report(-1, f"aligning {len(bags)} session(s) of floor {floor} ({names})…")
+    result = export_bags(bags, floor_dataset_path(exports, floor), method, force=True,
+                         cell=config.survey.cell_size_m)
+    report(1.0, "done")
+    task = _export_result(result, {"site": Path(site_dir)})
+    task.info["sessions"] = {p["session"]: p["rp_count"] for p in result.survey.get("sessions", [])} or \
+        {Path(bags[0]).name: len(result.table)}
+    return task
+
+
+def _export_result(result: Any, inputs: dict[str, Path]) -> TaskResult:
+    """The results view's facts of an `ExportResult` and the files it wrote."""
     keep = ("rp_count", "aps", "scans_total", "duration_s", "area_covered_m2", "rp_per_m2", "rp_per_s",
             "alignment_method", "pose_source", "path_length_m", "scans_dropped", "ground_truth")
     info = {k: result.survey.get(k) for k in keep if k in result.survey}
@@ -253,21 +285,14 @@ def run_export(bag: Path, config: Config, *, out_dir: Path | None = None, method
         from pipeline.floors import describe_floors
 
         info["floors"] = describe_floors(result.survey["floors"])
-    paths = {"bag": Path(bag), **{k: Path(v) for k, v in result.paths.items()}}
+    paths = {**inputs, **{k: Path(v) for k, v in result.paths.items()}}
     return TaskResult(info, paths)
 
 
-def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience: int | None = None,
-              model: str = "auto", progress: Progress | None = None) -> TaskResult:
-    """CSV → model directory with held-out metrics, exactly as `wifi-survey train` does it
-    (`pipeline.trainrun.run_training`: blocked split, auto model, refit on all rows)."""
-    from pipeline.dataset import read_dataset
-    from pipeline.evaluate import truth_from_extras
-    from pipeline.modeldir import save
+def _train_config(config: Config, model: str, epochs: int | None, patience: int | None) -> Any:
+    """The TrainConfig of the TUI's training: the model, the session's seed, the app's epochs."""
     from pipeline.train import TrainConfig
-    from pipeline.trainrun import run_training
 
-    report = progress or (lambda f, t: None)
     changes: dict[str, Any] = {"model": model, "seed": config.sim.seed}
     if epochs is not None:
         changes["epochs"] = epochs
@@ -275,8 +300,12 @@ def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience:
         changes["patience"] = patience
     tc = TrainConfig(**changes)
     tc.validate()
-    report(0.0, f"reading {Path(csv).name}")
-    table = read_dataset(csv)
+    return tc
+
+
+def _stages(report: Progress) -> tuple[threading.Event, Callable[[str, float], None]]:
+    """`run_training`'s progress callback relaying to `report`; a `Cancelled` from the relay sets the
+    returned event, which the training polls."""
     cancel = threading.Event()
 
     def on_stage(text: str, fraction: float) -> None:
@@ -286,6 +315,23 @@ def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience:
             cancel.set()
             raise
 
+    return cancel, on_stage
+
+
+def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience: int | None = None,
+              model: str = "auto", progress: Progress | None = None) -> TaskResult:
+    """CSV → model directory with held-out metrics, exactly as `wifi-survey train` does it
+    (`pipeline.trainrun.run_training`: blocked split, auto model, refit on all rows)."""
+    from pipeline.dataset import read_dataset
+    from pipeline.evaluate import truth_from_extras
+    from pipeline.modeldir import save
+    from pipeline.trainrun import run_training
+
+    report = progress or (lambda f, t: None)
+    tc = _train_config(config, model, epochs, patience)
+    report(0.0, f"reading {Path(csv).name}")
+    table = read_dataset(csv)
+    cancel, on_stage = _stages(report)
     result = run_training(table, tc, truth=truth_from_extras(table), progress=on_stage, cancel=cancel)
     if cancel.is_set():
         raise Cancelled("train")
@@ -294,3 +340,86 @@ def run_train(csv: Path, config: Config, *, epochs: int | None = None, patience:
     info: dict[str, Any] = {"model_dir": str(out), **result.report}
     report(1.0, "done")
     return TaskResult(info, {"csv": Path(csv), "model": out})
+
+
+def site_model_dir(models: Path, csv: Path, test_sessions: list[str]) -> Path:
+    """`models/floor0-test-wed` (`-2`, `-3`, … beside an earlier one: a model is never replaced)."""
+    base = f"{Path(csv).stem}-test-{'+'.join(test_sessions)}"
+    out, n = Path(models) / base, 1
+    while out.exists():
+        n += 1
+        out = Path(models) / f"{base}-{n}"
+    return out
+
+
+def run_site_train(csv: Path, test_sessions: list[str], models: Path, config: Config, *,
+                   epochs: int | None = None, patience: int | None = None, model: str = "auto",
+                   progress: Progress | None = None) -> TaskResult:
+    """A site floor's merged dataset → a model trained on every session but `test_sessions`, scored
+    on those (`train CSV --test-session NAME… --no-refit`), saved in the floor's `models/`, and its
+    held-out score recorded in its model.json as `evaluate MODEL --record` records one (the saved
+    model re-loaded and evaluated on the held-out rows, under `floor0.csv[wed]@<hash>`)."""
+    import numpy as np
+
+    from pipeline.dataset import SESSION_COLUMN, read_dataset
+    from pipeline.errors import InputError
+    from pipeline.evaluate import evaluate, truth_from_extras
+    from pipeline.modeldir import load, save, update_metrics
+    from pipeline.trainrun import run_training
+    from tui.commands.evaluate import recorded_metrics, session_record_name
+
+    report = progress or (lambda f, t: None)
+    if not test_sessions:
+        raise InputError("choose the session(s) to hold out for the test")
+    tc = _train_config(config, model, epochs, patience)
+    report(0.0, f"reading {Path(csv).name}")
+    table = read_dataset(csv)
+    cancel, on_stage = _stages(report)
+    result = run_training(table, tc, split_kind="session", test_sessions=test_sessions, refit=False,
+                          truth=truth_from_extras(table), progress=on_stage, cancel=cancel)
+    if cancel.is_set():
+        raise Cancelled("train")
+    split = result.experiments[0].split
+    sessions = table.extras[SESSION_COLUMN].astype(str).to_numpy()
+    trained = list(dict.fromkeys(sessions[split.train].tolist()))
+    out = site_model_dir(models, csv, list(test_sessions))
+    result.localizer.meta.update(source_csv=str(Path(csv).resolve()), trained_sessions=trained,
+                                 test_sessions=list(test_sessions))
+    save(result.localizer, out)
+    report(-1, f"scoring {out.name} on {', '.join(test_sessions)}")
+    held = table.subset(split.test)
+    data_hash = held.content_hash()
+    ev = evaluate(load(out), held, truth_from_extras(held))
+    key = session_record_name(csv, test_sessions, data_hash)
+    update_metrics(out, key, recorded_metrics(ev, data_hash, [csv], sessions=list(test_sessions)))
+    holdout = ev.to_dict()
+    for name, errors in (("vs_labels", ev.errors), ("vs_truth", ev.errors_truth)):
+        if name in holdout and errors is not None:
+            holdout[name] = {**holdout[name], "p90": float(np.percentile(errors[np.isfinite(errors)], 90))}
+    places = holdout.get("places") or {}
+    summary = {"sessions": list(test_sessions), "trained": trained, "rows": len(held),
+               **{k: holdout["vs_labels"][k] for k in ("mean", "median", "p90")},
+               "floor_hit_rate": places.get("floor_hit_rate")}
+    info: dict[str, Any] = {"model_dir": str(out), **result.report, "holdout": holdout,
+                            "site_holdout": summary, "recorded_as": key}
+    report(1.0, "done")
+    return TaskResult(info, {"csv": Path(csv), "model": out})
+
+
+def sessions_text(rows: dict[str, int]) -> str:
+    """`mon 42, tue 10` (a merged export's reference points per session)."""
+    return ", ".join(f"{name} {n}" for name, n in rows.items())
+
+
+def site_holdout_text(held: dict[str, Any]) -> str:
+    """The log line of a site training: the held-out sessions' error, what trained."""
+    hit = held.get("floor_hit_rate")
+    floor = f", floor hit {hit * 100:.1f} %" if hit is not None else ""
+    return (f"held out {', '.join(held['sessions'])} ({held['rows']} rows): error mean {held['mean']:.3f} m, "
+            f"median {held['median']:.3f} m, p90 {held['p90']:.3f} m{floor}; trained on "
+            f"{', '.join(held['trained'])}")
+
+
+TASKS: dict[str, Callable[..., TaskResult]] = {
+    "export": run_export, "train": run_train, "site_export": run_site_export, "site_train": run_site_train,
+}

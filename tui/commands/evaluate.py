@@ -22,7 +22,9 @@ prints the same per scan).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import InputError
 from pipeline.options import PAPER_MAE_M, TRACK_PARTICLES
@@ -30,6 +32,9 @@ from pipeline.outputs import guard_outputs, output_path
 from pipeline.text import sanitize_for_terminal
 from tui.commands.train import metrics_lines
 from tui.jsonout import print_json
+
+if TYPE_CHECKING:
+    from pipeline.evaluate import Evaluation
 
 RECORD_HASH_DIGITS = 8
 
@@ -131,8 +136,7 @@ def run(args: argparse.Namespace) -> int:
             ),
         ]
     if record_key is not None:
-        update_metrics(args.model, record_key, {**ev.to_dict(), "dataset_hash": data_hash,
-                                                "csv": [str(Path(c).resolve()) for c in args.csv]})
+        update_metrics(args.model, record_key, recorded_metrics(ev, data_hash, args.csv))
         result["recorded_as"] = record_key
     if args.json:
         print_json(result)
@@ -146,6 +150,18 @@ def run(args: argparse.Namespace) -> int:
     if record_key is not None:
         print(f"  recorded in {Path(args.model) / 'model.json'} as {record_key!r}")
     return 0
+
+
+def recorded_metrics(ev: Evaluation, data_hash: str, csvs: Sequence[str | Path],
+                     **extra: Any) -> dict[str, Any]:
+    """What `--record` stores in model.json: the scores, the data's full hash, the CSVs' paths
+    (the TUI's site training records its held-out sessions the same way, `extra` naming them)."""
+    return {**ev.to_dict(), "dataset_hash": data_hash, "csv": [str(Path(c).resolve()) for c in csvs], **extra}
+
+
+def session_record_name(csv: str | Path, sessions: Sequence[str], data_hash: str) -> str:
+    """The record key of some sessions' rows of one merged CSV: `floor0.csv[wed]@3f09a1c2`."""
+    return f"{Path(csv).name}[{'+'.join(sessions)}]@{data_hash[:RECORD_HASH_DIGITS]}"
 
 
 def record_name(csvs: list[str], data_hash: str) -> str:

@@ -23,7 +23,7 @@ import argparse
 from pipeline.errors import InputError
 from pipeline.options import DEFAULT_CELL_M, DEFAULT_MAX_GAP_S, DEFAULT_SCAN_TIME, METHODS, SCAN_TIME_RULES
 from pipeline.text import sanitize_for_terminal
-from tui.commands.site import add_site_options, check_site_options, site_export_bags
+from tui.commands.site import add_site_options, check_site_options, floor_dataset_path, site_export_bags
 from tui.jsonout import print_json
 from tui.options import positive_float
 
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         args.bag, exports = site_export_bags(args.site, args.floor)
         if args.output is None:
             exports.mkdir(parents=True, exist_ok=True)
-            args.output = str(exports / f"floor{args.floor}.csv")
+            args.output = str(floor_dataset_path(exports, args.floor))
     elif not args.bag:
         raise InputError("give the survey BAG(s), or --site DIR --floor F")
     if not args.output:

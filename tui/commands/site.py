@@ -213,6 +213,11 @@ def run_slam_site(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- export --site
+def floor_dataset_path(exports: Path, floor: int) -> Path:
+    """The floor's merged dataset that `export --site` writes by default (and the TUI's `e`)."""
+    return Path(exports) / f"floor{floor}.csv"
+
+
 def site_export_bags(site_dir: str, floor: int) -> tuple[list[str], Path]:
     """The session bags of a floor (each with its trajectory in the site frame) and the floor's
     exports folder.

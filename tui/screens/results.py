@@ -45,7 +45,8 @@ def metrics_table(info: dict[str, Any]) -> Table | None:
     for label, _ in cols:
         table.add_column(label, justify="right")
     table.add_row("n", *(str(m.get("n", "")) for _, m in cols))
-    for key, label in _METRIC_KEYS:
+    p90 = (("p90", "P90"),) if any("p90" in m for _, m in cols) else ()  # a site training's
+    for key, label in (*_METRIC_KEYS, *p90):
         table.add_row(label, *(f"{m[key]:.3f}" if key in m else "–" for _, m in cols))
     places = info.get("places") or {}
     for key, label in (("floor_hit_rate", "floor hit %"), ("building_hit_rate", "building hit %")):
@@ -81,7 +82,8 @@ LABELS = {
     "ground_truth": "label error vs truth (m)", "model": "model", "split": "split", "chosen": "chosen model",
     "epochs_run": "epochs run", "holdout_skipped": "no held-out score",
     "best_epoch": "best epoch", "stop_reason": "stopped by", "train_seconds": "training time (s)",
-    "model_dir": None, "name": None,
+    "model_dir": None, "name": None, "sessions": "sessions (RPs)", "recorded_as": "recorded in model.json as",
+    "site": "site", "site_holdout": None,
 }
 
 
@@ -166,6 +168,10 @@ class ResultsScreen(Screen[None]):
     def _facts(self) -> RenderableType:
         info, paths = self.results.get("info", {}), self.results.get("paths", {})
         parts: list[RenderableType] = [Text(f"{self.results.get('task', '')} finished", style="bold green")]
+        if info.get("site_holdout"):  # a site floor's training: the held-out session(s) first
+            from tui.tasks import site_holdout_text
+
+            parts.append(Text(site_holdout_text(info["site_holdout"]), style="bold"))
         metrics = metrics_table(info)
         if metrics is not None:
             parts.append(metrics)

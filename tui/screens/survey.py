@@ -125,6 +125,7 @@ class SurveyScreen(Screen[None]):
         self._lidar_occ: Occupancy | None = None
         self._lidar_occ_ns = 0
         self.history: Any = None  # a site floor's earlier sessions (pipeline.sitelayers.FloorHistory)
+        self.site_sessions = 0  # sessions the site floor had registered when the screen opened
         self.show_earlier = True
         self._earlier_cache: tuple[Any, np.ndarray] | None = None  # (grid spec, counts)
 
@@ -166,6 +167,7 @@ class SurveyScreen(Screen[None]):
         if site is None:
             return
         self.history = site.history()
+        self.site_sessions = len(site.site.sessions(site.floor))
         for line in site.notes:
             self.note(line, "warning")
         names = self.history.names if self.history else ()
@@ -173,6 +175,7 @@ class SurveyScreen(Screen[None]):
         self.note(f"{where}: {len(names)} earlier session(s) on the map (h hides them)" if names else
                   f"{where}: no earlier session on this floor yet")
         self._update_title()
+        self._site_dataset()
         estimator = site.estimator
         if estimator is None:
             self.note("the floor has no map yet: this session's map and frame become the site's")
@@ -182,6 +185,16 @@ class SurveyScreen(Screen[None]):
         hz = self.app.options.refresh_hz
         self.app.push_screen(SitePoseScreen(estimator, on_change=self.refresh_view, refresh_hz=hz),
                              self._site_pose_confirmed)
+
+    def _site_dataset(self) -> Path:
+        """The floor's merged dataset (`e` writes it); `t` trains on it when it is there."""
+        from tui.commands.site import floor_dataset_path
+
+        site = self.backend.site
+        csv = floor_dataset_path(site.site.floor_paths(site.floor).exports, site.floor)
+        if self.last_csv is None and csv.is_file():
+            self.last_csv, self.has_csv = csv, True
+        return csv
 
     def _site_pose_confirmed(self, pose: Any) -> None:
         if pose is not None:
@@ -348,8 +361,8 @@ class SurveyScreen(Screen[None]):
 
     # ------------------------------------------------------------------ footer state
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
-        if action in ("export",):
-            return None if self.busy or not self.has_bag else True
+        if action in ("export",):  # a site: the floor's sessions, registered earlier or by this one
+            return None if self.busy or not (self.has_bag or self.site_sessions) else True
         if action == "train":
             return None if self.busy or not self.has_csv else True
         if action == "cancel_task":
@@ -503,9 +516,14 @@ class SurveyScreen(Screen[None]):
 
     # ------------------------------------------------------------------ export / train workers
     def action_export(self) -> None:
-        """Stop recording if needed, then align + CSV in a thread worker."""
+        """Stop recording if needed, then align + CSV in a thread worker (with a site: the whole
+        floor, this session's bag once it is registered)."""
         if self.session.recording:
             self.action_record()
+        if self.backend.site is not None:
+            self._start_task("export")
+            self.site_export_worker(self.last_bag)
+            return
         if self.last_bag is None:
             self.note("nothing to export yet: record a bag first (r)", "warning")
             return
@@ -513,11 +531,40 @@ class SurveyScreen(Screen[None]):
         self.export_worker(self.last_bag)
 
     def action_train(self) -> None:
+        if self.backend.site is not None:
+            self._site_train_dialog()
+            return
         if self.last_csv is None:
             self.note("nothing to train on yet: export first (e)", "warning")
             return
         self._start_task("train")
         self.train_worker(self.last_csv)
+
+    def _site_train_dialog(self) -> None:
+        """The floor's sessions with their rows; the operator picks the test session(s)."""
+        from tui.screens.site_train import SiteTrainScreen, floor_sessions
+
+        site = self.backend.site
+        csv = self._site_dataset()
+        if not csv.is_file():
+            self.note(f"nothing to train on yet: export floor {site.floor} first (e)", "warning")
+            return
+        try:
+            sessions = floor_sessions(site.site, site.floor, csv)
+        except (OSError, ValueError) as exc:  # a damaged rows sidecar: say so, keep driving
+            self.note(f"cannot read the sessions of {csv.name}: {exc}", "warning")
+            return
+        if sum(1 for s in sessions if s.rows) < 2:
+            self.note(f"{csv.name} holds one session: a test on another session needs two (record one "
+                      "more, then e)", "warning")
+            return
+
+        def chosen(test: list[str] | None) -> None:
+            if test:
+                self._start_task("train")
+                self.site_train_worker(csv, test)
+
+        self.app.push_screen(SiteTrainScreen(sessions, csv, site.floor), chosen)
 
     def action_cancel_task(self) -> None:
         if self.busy:
@@ -539,12 +586,49 @@ class SurveyScreen(Screen[None]):
     def train_worker(self, csv: Path) -> None:
         options = self.app.options
         kwargs = {"csv": csv, "config": self.backend.config, "epochs": options.train_epochs,
-                  "patience": options.train_patience}
+                  "patience": options.train_patience, "model": options.train_model}
         result = self._run_task("train", kwargs)
         self.post_message(TaskFinished("train", ok=True, result=result.info, paths=result.paths))
 
-    def _run_task(self, task: str, kwargs: dict[str, Any]) -> tasks.TaskResult:
-        """In the worker thread: the task in a child process, its progress as coalesced messages."""
+    @work(thread=True, exclusive=True, exit_on_error=False, group="pipeline", description="export")
+    def site_export_worker(self, bag: Path | None) -> None:
+        site = self.backend.site
+        if bag is not None:
+            self._wait_registered(site, bag)
+        kwargs = {"site_dir": site.site.root, "floor": site.floor, "config": self.backend.config}
+        result = self._run_task("export", kwargs, "site_export")
+        self.post_message(TaskFinished("export", ok=True, result=result.info, paths=result.paths))
+
+    def _wait_registered(self, site: Any, bag: Path) -> None:
+        """In the worker thread: until the site has this session's bag (its copy runs on the
+        session's thread after the recording closed); esc cancels the wait."""
+        from textual.worker import get_current_worker
+
+        from pipeline.errors import InputError
+
+        worker = get_current_worker()
+        self.post_message(TaskProgress("export", -1, f"registering {bag.name} with the site…"))
+        while True:
+            settled, error = site.wait_registered(bag, 0.1)
+            if worker.is_cancelled:
+                raise tasks.Cancelled("export")
+            if settled and error is not None:
+                raise InputError(f"{bag.name} is not in the site ({error}); the floor was not exported")
+            if settled:
+                return
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="pipeline", description="train")
+    def site_train_worker(self, csv: Path, test_sessions: list[str]) -> None:
+        options, site = self.app.options, self.backend.site
+        kwargs = {"csv": csv, "test_sessions": test_sessions, "config": self.backend.config,
+                  "models": site.site.floor_paths(site.floor).models, "epochs": options.train_epochs,
+                  "patience": options.train_patience, "model": options.train_model}
+        result = self._run_task("train", kwargs, "site_train")
+        self.post_message(TaskFinished("train", ok=True, result=result.info, paths=result.paths))
+
+    def _run_task(self, task: str, kwargs: dict[str, Any], function: str | None = None) -> tasks.TaskResult:
+        """In the worker thread: the task (`tasks.TASKS[function or task]`) in a child process, its
+        progress as coalesced messages under `task`."""
         from textual.worker import get_current_worker
 
         worker = get_current_worker()
@@ -554,7 +638,8 @@ class SurveyScreen(Screen[None]):
 
         if self.backend.tasks is None:
             self.backend.tasks = tasks.TaskProcess()
-        return self.backend.tasks.run(task, kwargs, progress, cancelled=lambda: worker.is_cancelled)
+        cancelled = lambda: worker.is_cancelled  # noqa: E731
+        return self.backend.tasks.run(function or task, kwargs, progress, cancelled=cancelled)
 
     def on_task_progress(self, message: TaskProgress) -> None:
         self.task_text = tasks.progress_text(message.task, message.fraction, message.text)
@@ -567,9 +652,14 @@ class SurveyScreen(Screen[None]):
         if message.task == "export":
             self.last_csv = message.paths.get("csv")
             self.has_csv = self.last_csv is not None
-            self.note(f"exported {message.result.get('rows', '?')} RPs → {self.last_csv}")
+            parts = message.result.get("sessions")
+            per = f" of {len(parts)} sessions ({tasks.sessions_text(parts)})" if parts else ""
+            self.note(f"exported {message.result.get('rows', '?')} RPs{per} → {self.last_csv}")
         elif message.task == "train":
             self.last_model = message.paths.get("model")
+            held = message.result.get("site_holdout")
+            if held:
+                self.note(tasks.site_holdout_text(held))
             self.note(f"trained → {self.last_model}")
         summary = self.app.exit_summary
         summary.update({k: v for k, v in message.paths.items()})

@@ -446,8 +446,10 @@ def read_session(
     max_gap_s: float = DEFAULT_MAX_GAP_S,
     cell: float = DEFAULT_CELL_M,
     scan_time: str = DEFAULT_SCAN_TIME,
+    floor: int | None = None,
 ) -> SessionPart:
-    """Read a bag, align its scans with the chosen pose source: its share of an export."""
+    """Read a bag, align its scans with the chosen pose source: its share of an export (`floor`:
+    the rows' floor when the bag recorded none)."""
     with open_bag(bag_path) as bag:
         scans = read_wifi(bag)
         trajectory = read_trajectory(bag, pose_source)
@@ -455,6 +457,8 @@ def read_session(
         floor_events = tuple(decode_floor_event(e.stamp_ns, e.label, e.data)
                              for e in read_survey_events(bag, [FLOOR_KIND]))
         info = bag.info
+    if not floor_events and floor is not None:
+        floor_events = (FloorEvent(0, int(floor)),)
     aligned = align(scans, trajectory, method, max_gap_s=max_gap_s, scan_time=scan_time)
     return session_part(aligned, source_bag=str(Path(bag_path).resolve()), bag_duration_s=info.duration_s,
                         truth=truth, cell=cell, notes=info.notes, floor_events=floor_events)
@@ -472,9 +476,12 @@ def export_bags(
     scan_time: str = DEFAULT_SCAN_TIME,
     hash_bssids: bool = False,
     salt: str | None = None,
+    floor: int | None = None,
 ) -> ExportResult:
     """One dataset of one or several bags: each read and aligned on its own (`read_session`),
-    the rows merged with a session column (the bag's name, `session_names`)."""
+    the rows merged with a session column (the bag's name, `session_names`). `floor`: the floor
+    every bag surveyed (a site floor's sessions): a bag that recorded no floor is labelled with it,
+    so sessions recorded with `drive --site --floor F` merge with ones that set no floor."""
     if not bag_paths:
         raise InputError("no bag to export")
     names = session_names(bag_paths)  # also refuses a bag given twice
@@ -483,7 +490,7 @@ def export_bags(
     for bag in bag_paths:
         try:
             parts.append(read_session(bag, method, pose_source, max_gap_s=max_gap_s, cell=cell,
-                                      scan_time=scan_time))
+                                      scan_time=scan_time, floor=floor))
         except InputError as exc:
             shown = sanitize_for_terminal(str(bag))
             if len(bag_paths) == 1 or shown in str(exc):

@@ -267,7 +267,7 @@ def run_site_export(site_dir: Path, floor: int, config: Config, *, method: str =
     names = ", ".join(Path(b).name for b in bags)
     report(-1, f"aligning {len(bags)} session(s) of floor {floor} ({names})…")
     result = export_bags(bags, floor_dataset_path(exports, floor), method, force=True,
-                         cell=config.survey.cell_size_m)
+                         cell=config.survey.cell_size_m, floor=floor)
     report(1.0, "done")
     task = _export_result(result, {"site": Path(site_dir)})
     task.info["sessions"] = {p["session"]: p["rp_count"] for p in result.survey.get("sessions", [])} or \

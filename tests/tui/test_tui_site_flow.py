@@ -142,4 +142,7 @@ async def test_three_sessions_merged_trained_and_evaluated_from_the_tui(two_sess
     assert abs(float(found.group(3)) - held["median"]) <= 0.001, (printed, held)
     assert 0 < held["mean"] < 4.0  # two short sessions: coarse, but in the room
     recorded = json.loads((model / "model.json").read_text())["metrics"]
-    assert [v["sessions"] for v in recorded.values()] == [[bag.name]]
+    (key,) = [k for k in recorded if k.startswith(f"floor0.csv[{bag.name}]@")]
+    assert recorded[key]["sessions"] == [bag.name] and recorded[key]["rows"] == n_third
+    assert recorded[key]["vs_labels"]["mean"] == pytest.approx(held["mean"], abs=1e-12)
+    print(f"held out {bag.name}: {held}; evaluate: {printed.strip()}")  # -s: docs/sites.md's numbers

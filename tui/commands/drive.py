@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.options import MODELS
 from robot.config import Config, load_config, replace_section
 from tui.options import autopilot_bounds
 
@@ -39,6 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help='the autopilot\'s area in metres: "X0,Y0,X1,Y1" or "x,y;x,y;x,y..." '
                         "(default: [survey] autopilot_bounds, else the survey area)")
     p.add_argument("--epochs", type=int, help="maximum training epochs for `t` (default: the paper's 100)")
+    p.add_argument("--model", choices=MODELS, default="auto", help="the model `t` trains (default: auto)")
     p.add_argument("--colors", choices=COLOR_CHOICES, default="auto",
                    help="colour depth of the map (default: what the terminal reports)")
     add_floor_options(p)
@@ -113,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
     clock = SimClock(start_ns=time.time_ns()) if config.uses_simulator else None
     backend = build_backend(config, clock=clock, site=site)
     uninstall = install_exit_stops(backend.session)
-    options = AppOptions(train_epochs=args.epochs, color_depth=None if args.colors == "auto" else args.colors)
+    options = AppOptions(train_epochs=args.epochs, train_model=args.model,
+                         color_depth=None if args.colors == "auto" else args.colors)
     app = make_app(backend=backend, options=options)
     code = 0
     try:

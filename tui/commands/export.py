@@ -77,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("-o/--output NAME.csv is required")
     result = export_bags(args.bag, args.output, args.method, args.pose_source, force=args.force,
                         max_gap_s=args.max_gap, cell=args.cell, scan_time=args.scan_time,
-                        hash_bssids=args.hash_bssids, salt=args.salt)
+                        hash_bssids=args.hash_bssids, salt=args.salt,
+                        floor=args.floor if args.site is not None else None)
     s = result.survey
     if args.json:
         print_json({**s, "files": {k: str(v) for k, v in result.paths.items()}})

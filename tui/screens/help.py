@@ -43,8 +43,9 @@ KEYS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
         ("tab  l  enter", "the search's other answer · search again · confirm (then the robot may drive)"),
     )),
     ("Model", (
-        ("e", "export: align the last bag → fingerprint CSV"),
-        ("t", "train the localisation model on the CSV"),
+        ("e", "export: align the last bag → fingerprint CSV (drive --site: the whole floor, merged)"),
+        ("t", "train the localisation model on the CSV (drive --site: choose the held-out session)"),
+        ("↑ ↓  t  enter", "drive --site, train dialog: choose · mark test / train · train on the rest"),
         ("esc", "cancel the running task"),
         ("w", "show the last results"),
     )),

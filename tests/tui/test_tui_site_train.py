@@ -221,3 +221,39 @@ async def test_site_export_key_exports_the_floor_and_train_needs_two_sessions(tm
             await pilot.press("ctrl+q")
     finally:
         backend.session.close()
+
+
+def test_site_floor_export_merges_a_session_that_recorded_the_floor_with_one_that_did_not(tmp_path) -> None:
+    """A `drive --site --floor F` bag records floor F; a bag put in by `slam --site` may record none.
+    Merged as arbitrary bags they are refused (floor labels in some only); as a site floor's
+    sessions every row is on floor F (`export --site`, the TUI's `e`)."""
+    from pipeline.errors import InputError
+    from pipeline.export import export_bags
+    from pipeline.floors import FLOOR_KIND, floor_event_data
+    from pipeline.schema import SURVEY_EVENT
+    from pipeline.slam import tum
+    from robot.rosmsg import survey_event
+    from tests.pipeline import bagfactory as bf
+    from tui.cli import main
+
+    live = bf.make_survey(8.0, seed=1, n_aps=4)
+    t0 = int(live.truth.stamps[0])
+    floor_0 = survey_event(t0, FLOOR_KIND, "0", data=floor_event_data(0, None))  # drive --floor 0
+    event = ("/survey/event", SURVEY_EVENT, t0, floor_0)
+    bags = {"live": bf.write_bag(tmp_path / "live", live, extra=[event]),
+            "offline": bf.write_bag(tmp_path / "offline", bf.make_survey(8.0, seed=2, n_aps=4))}
+    with pytest.raises(InputError, match=r"live label\(s\) each row's floor but offline do"):
+        export_bags(list(bags.values()), tmp_path / "any" / "x.csv")
+    site = sitemod.create_site(tmp_path / "site")
+    for name, bag in bags.items():
+        from pipeline import bagread
+
+        with bagread.open_bag(bag) as b:
+            traj = bagread.read_trajectory(b, "survey")
+        session = sitemod.register_session(site, 0, bag, name)
+        tum.save_refined(session.path, traj, {"source_frame": "site"})
+    assert main(["export", "--site", str(site.root), "--floor", "0"]) == 0
+    csv = site.root / "floors" / "0" / "exports" / "floor0.csv"
+    rows = pd.read_csv(rows_path(csv))
+    assert sorted(rows["session"].unique()) == ["live", "offline"] and (rows["floor"] == 0).all()
+    assert json.loads(sidecar_path(csv, "survey").read_text())["floors"] == [{"floor": 0, "rows": len(rows)}]

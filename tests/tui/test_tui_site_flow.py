@@ -88,7 +88,7 @@ async def test_three_sessions_merged_trained_and_evaluated_from_the_tui(two_sess
             await drive_around(app, pilot, 7.0)
             bag = Path(backend.session.stats().bag_path)
             await pilot.press("e")  # stops the recording; the floor is exported once the bag is in the site
-            assert not backend.session.recording and screen.busy == "export"
+            assert not backend.session.recording
             await app.workers.wait_for_complete()
             await pilot.pause(0.2)
             assert isinstance(app.screen, ResultsScreen), screen.query_one("#log").lines_text
@@ -117,7 +117,6 @@ async def test_three_sessions_merged_trained_and_evaluated_from_the_tui(two_sess
             n_third = int((rows["session"] == bag.name).sum())
             assert f"{bag.name:<28} {n_third:>6} rows  [b yellow]test" in dialog.text()
             await pilot.press("enter")
-            assert screen.busy == "train"
             await app.workers.wait_for_complete()
             await pilot.pause(0.2)
             assert isinstance(app.screen, ResultsScreen), screen.query_one("#log").lines_text

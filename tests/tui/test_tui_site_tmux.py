@@ -12,11 +12,15 @@ import json
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.tui.test_tmux import WIFI_SURVEY, Tmux, tmux  # noqa: F401  (the fixture)
 from tests.tui.test_tmux import pytestmark as tmux_marks
 from tests.tui.test_tui_site_train import synthetic_floor
 
-pytestmark = tmux_marks
+# ~1 min of wall time on this shared machine (the program's start and its task process's imports
+# under load); the dialog and the task wiring are in the default suite (test_tui_site_train.py).
+pytestmark = [*tmux_marks, pytest.mark.slow]
 
 
 def row(name: str, rows: int, role: str) -> str:

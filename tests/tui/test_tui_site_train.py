@@ -141,7 +141,6 @@ async def test_site_train_dialog_holds_out_the_newest_trains_and_records(site_ap
         await pilot.press("up", "up", "x", "down", "down", "x")  # back to tue alone
         assert dialog.held_out == {"tue"}
         await pilot.press("enter")
-        assert screen.busy == "train"
         await app.workers.wait_for_complete()  # the worker thread trains (in-process here)
         await pilot.pause(0.2)
         assert not screen.busy

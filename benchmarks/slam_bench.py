@@ -2,6 +2,8 @@
 
     python benchmarks/slam_bench.py                    # matcher rate + memory (synthetic 3,200-beam scans)
     python benchmarks/slam_bench.py --survey 320 --seed 1   # ATE + fingerprint label error per pose source
+    python benchmarks/slam_bench.py --survey 1200 --world tests/data/slam_floor.toml --route floor
+                                                       # the whole floor: round the loop and into rooms
 
 Rate: CPU time of this process (`time.process_time`), so a busy shared machine does not skew it;
 the live path measured is the robot's: `robot.pose.ScanMatchEstimator.update_odom/update_scan`
@@ -23,6 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as on the robot
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import contextlib
 import json
 import math
 import resource
@@ -118,6 +121,72 @@ def label_error(bag: bagread.Bag, traj: Trajectory, truth: Trajectory) -> dict:
     }
 
 
+# The whole-floor world's scripted survey (tests/data/slam_floor.toml): two laps round the corridor
+# loop, counter-clockwise from the west leg, each into three of the six rooms (first lap: north-west,
+# north-east, south-middle; second: north-middle, south-east, south-west), so the first lap's end
+# closes the loop and the second revisits every leg. Each room: in through its 1 m doorway, round
+# its free space clear of the furniture, out again. Points in the world frame (m), ≥ 0.5 m from
+# every wall and obstacle; 289 m, about 25 minutes at the survey speed.
+def _room(door_x: float, corridor_y: float, inside_y: float, far_y: float, x_lo: float, x_hi: float,
+          near_y: float) -> list[tuple[float, float]]:
+    return [(door_x, corridor_y), (door_x, inside_y), (x_hi, inside_y), (x_hi, far_y), (x_lo, far_y),
+            (x_lo, near_y), (door_x, inside_y), (door_x, corridor_y)]
+
+
+_NORTH = (13.0, 15.0, 18.8)  # corridor centre line, just inside the doorway, far side of the room
+_SOUTH = (7.0, 5.0, 1.1)
+_NORTH_ROOMS = [_room(5.5, *_NORTH, 1.5, 8.5, 15.2), _room(15.5, *_NORTH, 11.5, 18.5, 15.2),
+                _room(25.5, *_NORTH, 21.5, 28.5, 15.2)]
+_SOUTH_ROOMS = [_room(4.5, *_SOUTH, 1.5, 8.5, 4.8), _room(14.5, *_SOUTH, 11.5, 18.5, 4.8),
+                _room(24.5, *_SOUTH, 21.5, 28.5, 4.8)]
+_EAST_LEG = [(28.5, 13.0), (28.5, 7.0)]
+_WEST_LEG = [(1.5, 7.0), (1.5, 13.0)]
+FLOOR_ROUTE: list[tuple[float, float]] = [
+    (1.5, 9.0), (1.5, 13.0), *_NORTH_ROOMS[0], *_NORTH_ROOMS[2], *_EAST_LEG, *_SOUTH_ROOMS[1], *_WEST_LEG,
+    *_NORTH_ROOMS[1], *_EAST_LEG, *_SOUTH_ROOMS[2], *_SOUTH_ROOMS[0], *_WEST_LEG,
+]
+ROUTES = {"floor": FLOOR_ROUTE}
+
+
+def scripted_autopilot(route: list[tuple[float, float]]):
+    """An `Autopilot.for_session` that drives `route` once (the autopilot's steering, lidar guard
+    and stuck handling; no exploration, no coverage plan), for `headless_survey`."""
+    from robot.autopilot import Autopilot
+
+    class RouteAutopilot(Autopilot):
+        def _replan(self, now_ns: int, pose: Pose2D) -> None:
+            if not self.routes:
+                self._start_route(now_ns, pose, "cover", list(route))
+
+    def for_session(session, bounds=None, explore_all=False, **kwargs):
+        return RouteAutopilot(session.sensing(), session.config, None, **kwargs)
+
+    return for_session
+
+
+def wall_check(grid, world_path: str | Path, doubled_m: float = 0.08) -> dict:
+    """The map against the world's geometry: each occupied cell's (map_server's 0.65) distance
+    from the nearest wall or obstacle edge the lidar sees. A doubled wall (a second copy of a wall
+    a few cm to dm off, from an unclosed loop) shows as occupied cells beyond `doubled_m` in a
+    band along a wall; a good map has them only as scattered noise (a blurred corner, a mixed
+    pixel). Reports the distance percentiles and the cells beyond `doubled_m`."""
+    from robot.sim.geometry import point_segment_distance
+    from robot.sim.worldfile import load_world
+
+    segs = load_world(world_path).lidar_segments
+    spec, logodds = grid.cropped()
+    iy, ix = np.nonzero(logodds > math.log(0.65 / 0.35))
+    x = spec.x0 + (ix + 0.5) * spec.cell
+    y = spec.y0 + (iy + 0.5) * spec.cell
+    d = np.concatenate([point_segment_distance(x[i:i + 4096], y[i:i + 4096], segs).min(axis=1)
+                        for i in range(0, len(x), 4096)]) if len(x) else np.zeros(0)
+    far = d > doubled_m
+    return {"occupied_cells": len(d), "p50_m": round(float(np.median(d)), 4),
+            "p95_m": round(float(np.percentile(d, 95)), 4), "p99_m": round(float(np.percentile(d, 99)), 4),
+            f"beyond_{doubled_m:g}_m": int(far.sum()), "beyond_fraction": round(float(far.mean()), 5),
+            "far_xy": np.column_stack([x[far], y[far]]).round(2).tolist()}
+
+
 def _timed(bag: Path, params: SlamParams, loop_closure: bool | None) -> tuple:
     """`run_slam` and its CPU seconds (this process, one BLAS thread)."""
     c0 = time.process_time()
@@ -126,7 +195,8 @@ def _timed(bag: Path, params: SlamParams, loop_closure: bool | None) -> tuple:
 
 
 def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, loop_closure: bool,
-                 quality: str = "full", bag: Path | None = None, loop_only: bool = False) -> dict:
+                 quality: str = "full", bag: Path | None = None, loop_only: bool = False,
+                 route: str | None = None) -> dict:
     """ATE and label error per pose source over one simulated survey.
 
     One run with the live lidar estimator: its /odom is the odometry-only estimate of the very
@@ -140,7 +210,16 @@ def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, l
     out = bag or workdir / "survey_lidar"
     c0 = time.perf_counter()
     if bag is None:
-        headless_survey(replace_section(config, "lidar", pose_estimator="lidar"), duration, out)
+        from unittest import mock
+
+        from robot.autopilot import Autopilot
+
+        drive = mock.patch.object(Autopilot, "for_session", scripted_autopilot(ROUTES[route])) if route \
+            else contextlib.nullcontext()
+        with drive:
+            survey = headless_survey(replace_section(config, "lidar", pose_estimator="lidar"), duration, out)
+        print(f"survey: {survey.distance_m:.0f} m driven, {survey.cpu_s:.0f} s CPU, "
+              f"{survey.collisions} collisions", flush=True)
     sim_s = time.perf_counter() - c0
     params = SlamParams.offline() if quality == "full" else SlamParams()
     refined: dict[str, tuple] = {}  # name → (OfflineResult, CPU s)
@@ -181,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bag", type=Path, help="--survey: re-use this survey bag (one kept by --keep)")
     ap.add_argument("--loop-only", action="store_true",
                     help="--survey: only the offline run with loop closure forced on")
+    ap.add_argument("--route", choices=sorted(ROUTES),
+                    help="--survey: drive this scripted route instead of the autopilot's plan")
     args = ap.parse_args(argv)
     out: dict = {"matcher": bench_matcher(args.scans, args.beams, args.seed)}
     m = out["matcher"]
@@ -196,11 +277,11 @@ def main(argv: list[str] | None = None) -> int:
             work = Path(args.keep)
             work.mkdir(parents=True, exist_ok=True)
             out["survey"] = bench_survey(args.survey, args.seed, args.world, work, args.loop_closure,
-                                         args.quality, args.bag, args.loop_only)
+                                         args.quality, args.bag, args.loop_only, args.route)
         else:
             with tempfile.TemporaryDirectory() as tmp:
                 out["survey"] = bench_survey(args.survey, args.seed, args.world, Path(tmp), args.loop_closure,
-                                             args.quality, args.bag, args.loop_only)
+                                             args.quality, args.bag, args.loop_only, args.route)
         print(f"\nsurvey {args.survey:.0f} s, seed {args.seed}:")
         print(
             f"  {'pose source':24s} {'ATE RMSE':>9s} {'ATE max':>8s} {'yaw RMSE':>9s} "

@@ -36,7 +36,7 @@ import numpy as np
 
 from pipeline.slam.frontend import SlamParams
 from pipeline.slam.global_match import GlobalMatcher, GlobalParams, ScanMap
-from pipeline.slam.matcher import LikelihoodField, correlative_search, refine
+from pipeline.slam.matcher import LikelihoodField, Match, correlative_search, refine
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import subsample
 from pipeline.slam.se2 import compose, relative, transform_points, wrap
@@ -86,6 +86,15 @@ class LoopParams:
     confirm_angle: float = math.radians(2.0)  # ... and this
     max_residual: float = 0.1  # after the solve, loop edges off by more than this (m) ...
     max_residual_angle: float = math.radians(3.0)  # ... or this are dropped
+    # The view search: a place the robot sees but never drove back to (the far end of a corridor
+    # leg it only looked down). When no earlier node is within max_distance, every view_stride-th
+    # node is matched against the submap of the nearest node ≥ view_min_travel back along the path
+    # and within view_distance; accepted when ≥ view_min_overlap of its points (and ≥ 100) land on
+    # the submap's walls with a mean score there ≥ min_score and a well-posed landscape.
+    view_distance: float = 11.0  # 0 turns it off
+    view_min_travel: float = 40.0
+    view_stride: int = 10
+    view_min_overlap: float = 0.15
 
 
 def edge_error(xi: np.ndarray, xj: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -205,6 +214,8 @@ class LoopStats:
     wide_searches: int = 0
     unconfirmed: int = 0  # wide matches no second match agreed with
     rejected: int = 0  # loop edges dropped after the solve (inconsistent with the graph)
+    view: int = 0  # loop edges found by the view search (places seen, not revisited)
+    view_searches: int = 0
 
 
 @dataclass
@@ -242,8 +253,9 @@ def search_loops(
     travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(est[:, :2], axis=0).T))])
     out: list[Edge] = []
     pending: list[_Pending] = []
-    wide = searches = matches = 0
+    wide = searches = matches = views = view_searches = 0
     last_wide = -lp.wide_stride
+    last_view = -lp.view_stride
     last_narrow = -lp.wide_after
     k = 0
     while k < len(nodes):
@@ -256,6 +268,17 @@ def search_loops(
         d = np.hypot(*(est[reachable, :2] - est[k, :2]).T)
         j = int(reachable[np.argmin(d)])
         narrow_failed_on_score = d.min() > lp.max_distance  # no candidate in reach counts as "try wide"
+        if d.min() > lp.max_distance and lp.view_distance > 0 and k - last_view >= lp.view_stride:
+            far = np.flatnonzero(travel[k] - travel[: k + 1] >= lp.view_min_travel)
+            if len(far):
+                df = np.hypot(*(est[far, :2] - est[k, :2]).T)
+                if df.min() <= lp.view_distance:
+                    last_view = k
+                    view_searches += 1
+                    edge = _view_match(nodes, est, k, int(far[np.argmin(df)]), params, lp)
+                    if edge is not None:
+                        out.append(edge)
+                        views += 1
         if d.min() <= lp.max_distance:
             edge, why = _match_to_submap(nodes, est, k, j, params, lp)
             if edge is not None:
@@ -285,7 +308,7 @@ def search_loops(
         k += 1
     if progress is not None:
         progress(len(nodes), len(nodes), len(out))
-    return out, LoopStats(len(out), wide, searches, matches - 2 * wide)
+    return out, LoopStats(len(out), wide, searches, matches - 2 * wide, 0, views, view_searches)
 
 
 def _consistent(q: _Pending, k: int, matched: np.ndarray, poses: np.ndarray, lp: LoopParams) -> bool:
@@ -325,20 +348,50 @@ def _match_to_submap(
     pts = nodes[k].points.astype(float)
     if len(pts) < params.min_points:
         return None, "points"
-    grid, _ = _submap(nodes, poses, j, params, lp)
-    fld = LikelihoodField(
-        grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
-    )
-    step = max(params.resolution / 4.0, params.angular_step)
-    # The search finds the basin on a sample of the points; the refinement uses them all.
-    start, _ = correlative_search(fld, subsample(pts, lp.search_points), poses[k],
-                                  lp.linear_window, lp.angular_window, step, coarse=4)
-    match = refine(fld, pts, start, params.iterations, params.degenerate_ratio)
+    _fld, match = _narrow_match(nodes, poses, k, j, params, lp)
     if match.score < lp.min_score:
         return None, "score"
     if match.degenerate_axis is not None:
         return None, "degenerate"
     return Edge(j, k, relative(poses[j], match.pose), _LOOP_INFO, loop=True), ""
+
+
+def _narrow_match(
+    nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
+) -> tuple[LikelihoodField, Match]:
+    """Node k's scan matched within ±linear_window / ±angular_window of its estimate against node
+    j's submap: the correlative search finds the basin on a sample of the points, the refinement
+    uses them all."""
+    pts = nodes[k].points.astype(float)
+    grid, _ = _submap(nodes, poses, j, params, lp)
+    fld = LikelihoodField(
+        grid.occupied(0.6), grid.x0, grid.y0, grid.resolution, params.sigma, grid.hit_offsets()
+    )
+    step = max(params.resolution / 4.0, params.angular_step)
+    start, _ = correlative_search(fld, subsample(pts, lp.search_points), poses[k],
+                                  lp.linear_window, lp.angular_window, step, coarse=4)
+    return fld, refine(fld, pts, start, params.iterations, params.degenerate_ratio)
+
+
+VIEW_WALL = 0.05  # a point "on the submap's walls": field value above this (within ~2.5 σ of one)
+
+
+def _view_match(
+    nodes: list[Node], poses: np.ndarray, k: int, j: int, params: SlamParams, lp: LoopParams
+) -> Edge | None:
+    """The view search's edge (see `LoopParams`): node k against the submap of a place it sees from
+    afar. Only part of the scan overlaps that submap, so the score is taken over that part."""
+    pts = nodes[k].points.astype(float)
+    if len(pts) < params.min_points:
+        return None
+    fld, match = _narrow_match(nodes, poses, k, j, params, lp)
+    val = np.minimum(fld.interpolate_values(transform_points(match.pose, pts)), 1.0)
+    on = val > VIEW_WALL
+    if on.sum() < max(100, lp.view_min_overlap * len(pts)) or val[on].mean() < lp.min_score:
+        return None
+    if match.degenerate_axis is not None:  # a corridor seen end-on: the match slides along it
+        return None
+    return Edge(j, k, relative(poses[j], match.pose), _LOOP_INFO, loop=True)
 
 
 def _wide_match(
@@ -431,6 +484,7 @@ def optimise_rejecting_outliers(
 
 
 def _excess(edge: Edge, poses: np.ndarray, lp: LoopParams) -> float:
-    """A loop edge's residual over its allowance (> 1: violated), the larger of position and angle."""
+    """A loop edge's residual over its allowance (> 1: violated), the larger of position and angle.
+"""
     e = edge_error(poses[edge.i], poses[edge.j], edge.z)
     return max(math.hypot(e[0], e[1]) / lp.max_residual, abs(float(e[2])) / lp.max_residual_angle)

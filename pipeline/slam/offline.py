@@ -193,9 +193,9 @@ def run_slam(
         )
         closures = stats.closures
         notes.append(
-            f"pose graph: {len(fe.nodes)} keyframes, {closures} loop closures ({stats.wide} estimates "
-            f"corrected by {stats.wide_searches} wide searches, {stats.unconfirmed} wide matches "
-            "unconfirmed, "
+            f"pose graph: {len(fe.nodes)} keyframes, {closures} loop closures ({stats.view} of them by "
+            f"{stats.view_searches} view searches; {stats.wide} estimates corrected by {stats.wide_searches} "
+            f"wide searches, {stats.unconfirmed} wide matches unconfirmed, "
             f"{stats.rejected} rejected as inconsistent)"
         )
     traj = Trajectory.build(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -88,13 +89,19 @@ def big_drift() -> tuple[np.ndarray, np.ndarray, list[Node]]:
     start the estimate is 0.5-2 m and 32° off — beyond the narrow search's ±0.5 m / ±10°."""
     true = np.vstack([_loop(40), _loop(40)[:10]])
     est = _drifted(true, 0.014)
-    rng = np.random.default_rng(0)
+    return true, est, _scanned_nodes(office_room(), true, est, 1200, 16.0, 0.02, seed=0)
+
+
+def _scanned_nodes(segs: np.ndarray, true: np.ndarray, est: np.ndarray, beams: int, max_range: float,
+                   voxel: float, seed: int) -> list[Node]:
+    """Graph nodes at the estimates `est` holding synthetic scans taken at the true poses."""
+    rng = np.random.default_rng(seed)
     nodes = []
     for i, pose in enumerate(true):
-        r, a0, inc = scan_at(office_room(), pose, beams=1200, rng=rng)
-        pts = voxel_filter(scan_points(r, a0, inc, 0.05, 16).points, 0.02)
+        r, a0, inc = scan_at(segs, pose, beams=beams, rng=rng)
+        pts = voxel_filter(scan_points(r, a0, inc, 0.05, max_range).points, voxel)
         nodes.append(Node(i, est[i], pts, np.zeros(2)))
-    return true, est, nodes
+    return nodes
 
 
 def test_wide_search_closes_a_loop_the_narrow_search_cannot(big_drift) -> None:
@@ -164,3 +171,56 @@ def test_a_graph_over_the_old_node_cap_is_solved_whole() -> None:
     err_before = np.hypot(*(est[:, :2] - true[:, :2]).T).max()
     err_after = np.hypot(*(out[:, :2] - true[:, :2]).T).max()
     assert err_before > 0.5 and err_after < 0.1 * err_before, (err_before, err_after)
+
+
+def _ring_corridor() -> np.ndarray:
+    """A 2 m corridor round a 10 m × 6 m block (outer 14 m × 10 m), a cabinet in the west leg and a
+    pillar in each long leg: the corridor world of the SLAM benchmark, smaller."""
+    from pipeline.slam.synthetic import box
+
+    return np.vstack([box(0, 0, 14, 10), box(2, 2, 12, 8), box(0.05, 4.6, 0.55, 5.4),
+                      box(6.8, 0.05, 7.2, 0.45), box(9.8, 9.55, 10.2, 9.95)])
+
+
+@pytest.fixture(scope="module")
+def u_drive() -> tuple[np.ndarray, np.ndarray, list[Node]]:
+    """South leg east, east leg north, north leg west: the robot ends in the north-west corner and
+    looks down the west leg at where it started, never driving it (as the benchmark's corridor
+    survey does). A yaw drift of 0.025° per node leaves the end 8 cm off — a 2-D drift the narrow
+    search cannot see (no earlier node within 1.5 m) and the wide one does not reach (no node
+    within 5 m of the end is far enough back: the start is 6 m away)."""
+    legs = [((1.0, 1.0), (13.0, 1.0)), ((13.0, 1.0), (13.0, 9.0)), ((13.0, 9.0), (1.0, 9.0))]
+    rows = []
+    for (xa, ya), (xb, yb) in legs:
+        n = round(math.hypot(xb - xa, yb - ya) / 0.25)
+        yaw = math.atan2(yb - ya, xb - xa)
+        rows += [(xa + (xb - xa) * t, ya + (yb - ya) * t, yaw) for t in np.arange(n) / n]
+    true = np.array([*rows, (1.0, 9.0, math.pi)])
+    est = _drifted(true, math.radians(0.025))
+    return true, est, _scanned_nodes(_ring_corridor(), true, est, 1440, 12.0, 0.03, seed=1)
+
+
+def test_the_view_search_ties_the_end_of_a_u_to_the_start_it_looks_back_at(u_drive) -> None:
+    true, est, nodes = u_drive
+    lp = LoopParams(view_min_travel=20.0)  # the benchmark's 40 m, scaled to this 32 m drive
+    end_err = math.hypot(*(est[-1, :2] - true[-1, :2]))
+    assert end_err > 0.05
+    blind, _ = search_loops(nodes, est, SlamParams(), dataclasses.replace(lp, view_distance=0.0))
+    assert blind == []  # (the wide search tries the north leg against the east leg: nothing to fix)
+    loops, stats = search_loops(nodes, est, SlamParams(), lp)
+    assert stats.view >= 1 and len(loops) == stats.view
+    for e in loops:  # the start's submap seen from the north-west corner, 6-8 m away
+        assert e.i < 10 and e.j > len(true) - 20
+        d = relative(relative(true[e.i], true[e.j]), e.z)
+        assert math.hypot(d[0], d[1]) < 0.03 and abs(math.degrees(d[2])) < 0.5
+    new, kept = optimise_rejecting_outliers(est, sequential_edges(est), loops, lp)
+    assert kept == loops
+    assert math.hypot(*(new[-1, :2] - true[-1, :2])) < 0.3 * end_err
+
+
+def test_the_view_search_refuses_a_scan_that_overlaps_the_far_submap_too_little(u_drive) -> None:
+    _true, est, nodes = u_drive
+    # Every point of the scan would have to land on the start's walls: no scan from the far end does.
+    lp = LoopParams(view_min_travel=20.0, view_min_overlap=0.99)
+    loops, stats = search_loops(nodes, est, SlamParams(), lp)
+    assert loops == [] and stats.view_searches >= 1

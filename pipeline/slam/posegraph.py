@@ -11,7 +11,10 @@ so a drift of metres still closes. A wide match is used only when it is unambigu
 and a second wide match a few nodes later implies the same correction (two independent scans
 agreeing); it then makes no edge itself: it corrects the estimate of the node and of all later
 ones, and the narrow search, now within its window, makes the edges (wide matches were measured
-less precise: corridor 1.74 → 1.96 cm ATE when they were edges). After the solve, loop edges that
+less precise: corridor 1.74 → 1.96 cm ATE when they were edges). A third, the view search, ties a
+place the robot only saw from afar (the far end of a corridor leg it never drove: no earlier node
+within 1.5 m) to the submap of the nearest node ≥ 40 m of travel back within 11 m, scored on the
+part of the scan that overlaps it (corridor benchmark 3.85 → 1.78 cm ATE). After the solve, loop edges that
 the solution cannot satisfy (residual above 10 cm or 3°: a wrong match the rest of the graph
 contradicts) are dropped and the graph solved again.
 

@@ -38,7 +38,8 @@ class SlamParams:
     voxel: float = 0.05  # matcher point voxel filter (m)
     max_points: int = 350  # matcher points per scan after the voxel filter
     map_voxel: float = 0.02  # points inserted into the map
-    free_ray_stride: int = 3  # every n-th inserted point also clears its ray
+    free_ray_stride: int = 3  # every n-th inserted point also clears its ray ...
+    free_tail: float = 0.0  # ... and (> 0) every point the last this many metres of it
     free_margin_cells: float = 2.0  # rays clear space up to this many cells before their hit
     l_free: float = -0.4  # log-odds per crossing ray (hits add +0.9)
     max_range: float = 12.0  # ignore returns beyond (m)
@@ -60,6 +61,9 @@ class SlamParams:
     # Pull of the odometry prediction in the refinement, per point and axis (x, y, yaw): the
     # gyro's yaw over one scan is better than a scan match's, its position after slip is not.
     prior_weights: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # After a keyframe, update the likelihood field around the cells it changed (bit-identical);
+    # off: rebuild it over the whole map (the old path, kept for benchmarks/slam_speed.py).
+    incremental_field: bool = True
 
     def new_grid(self) -> OccupancyGrid:
         """An empty occupancy grid with these settings."""
@@ -68,6 +72,10 @@ class SlamParams:
             l_free=self.l_free,
             free_margin=self.free_margin_cells * self.resolution,
         )
+
+    def insert_scan(self, grid: OccupancyGrid, origin: np.ndarray, world: np.ndarray) -> None:
+        """Insert a keyframe's map points (world frame) seen from `origin` with these settings."""
+        grid.insert(origin, world, world[:: max(1, self.free_ray_stride)], tail=self.free_tail)
 
     @classmethod
     def offline(cls) -> SlamParams:
@@ -81,13 +89,14 @@ class SlamParams:
             voxel=0.03,
             max_points=1200,
             map_voxel=0.01,
-            free_ray_stride=1,
+            free_ray_stride=8,
+            free_tail=0.3,
             linear_window=0.15,
             angular_window=math.radians(4.0),
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
-            search_only_when_lost=False,
+            search_only_when_lost=True,
         )
 
 
@@ -137,6 +146,7 @@ class ScanMatchingSlam:
         )
         self._field: LikelihoodField | None = None
         self._field_rev = -1
+        self._field_grid: OccupancyGrid | None = None  # the grid the field was built on
         self._last_key: np.ndarray | None = None
         self.scans = 0
         self.keyframes = 0
@@ -148,6 +158,11 @@ class ScanMatchingSlam:
         if self.grid.log.size == 0:
             return None
         if self._field is None or self._field_rev != self.grid.revision:
+            if self._can_update_field():
+                assert self._field is not None and self.grid.last_change is not None
+                self._field.update(self.grid.occupied(), self.grid.hit_offsets_at, self.grid.last_change[2])
+                self._field_rev = self.grid.revision
+                return self._field
             self._field = LikelihoodField(
                 self.grid.occupied(),
                 self.grid.x0,
@@ -156,6 +171,7 @@ class ScanMatchingSlam:
                 self.params.sigma,
                 self.grid.hit_offsets(),
             )
+            self._field_grid = self.grid
             self._field_rev = self.grid.revision
         return self._field
 
@@ -237,6 +253,15 @@ class ScanMatchingSlam:
         )
 
     # ------------------------------------------------------------------ internals
+    def _can_update_field(self) -> bool:
+        """The field was built on this grid, just before its last insert, which did not grow it."""
+        fld, grid, change = self._field, self.grid, self.grid.last_change
+        return bool(
+            self.params.incremental_field and fld is not None and change is not None
+            and self._field_grid is grid and change[0] == self._field_rev and change[1] == grid.revision
+            and (fld.ny, fld.nx) == grid.log.shape and (fld.x0, fld.y0) == (grid.x0, grid.y0)
+        )
+
     def _near_prediction(self, match: Match, predicted: np.ndarray) -> bool:
         """The refinement from the prediction stayed in the search grid's central pose (less
         than half a cell and half an angle step away) and explains the scan (score ≥ min_score)."""
@@ -279,7 +304,7 @@ class ScanMatchingSlam:
         map_pts = voxel_filter(pts, p.map_voxel)
         world = transform_points(pose, map_pts)
         origin = transform_points(pose, np.asarray(laser_origin, dtype=float).reshape(1, 2))[0]
-        self.grid.insert(origin, world, world[:: max(1, p.free_ray_stride)])
+        p.insert_scan(self.grid, origin, world)
         self._last_key = pose.copy()
         self.keyframes += 1
         return map_pts.astype(np.float32)

@@ -27,6 +27,7 @@ robot frame) is scored at a pose by the sum of the field at its transformed poin
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,7 @@ class LikelihoodField:
     ) -> None:
         self.x0, self.y0, self.resolution, self.sigma = float(x0), float(y0), float(resolution), float(sigma)
         radius = max(1, int(np.ceil(3.0 * sigma / resolution)))
+        self._radius = radius
         # Splat and blur only the occupied cells' bounding box (+ the reach of both): the same
         # numbers as over the whole grid, whose 4 m growth margins are empty.
         self.values = np.zeros(occupied.shape, dtype=np.float32)
@@ -68,6 +70,7 @@ class LikelihoodField:
             self.values[box] = gaussian_blur(mass, radius, sigma / resolution)
         self._padded: dict[tuple[int, int], np.ndarray] = {}
         self.ny, self.nx = self.values.shape
+        self.splatted = offsets is not None
         # float64 (exact; float32 × float64 is slower), zero-padded so that every 4×4 patch of a
         # point clamped into [-3, n + 2] cells lies inside the array: no bounds masks per lookup.
         self._nxp = self.nx + 2 * _PAD
@@ -81,6 +84,62 @@ class LikelihoodField:
         self._clamp_lo = np.array([-3.0, -3.0])
         self._clamp_hi = np.array([self.nx + 2.0, self.ny + 2.0])
         self.peak = max(1.0, float(self.values.max())) if self.values.size else 1.0
+
+    # ------------------------------------------------------------------ updates
+    def update(
+        self,
+        occupied: np.ndarray,
+        offsets_at: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        cells: np.ndarray,
+    ) -> None:
+        """Recompute the field in place where it depends on `cells`, bit-identical to a rebuild.
+
+        Args:
+            occupied: (ny, nx) the grid's occupied cells now (same shape and origin as the field).
+            offsets_at: (iy, ix) of occupied cells → (k, 2) their hit offsets
+                (`OccupancyGrid.hit_offsets_at`).
+            cells: flat indices of the cells whose occupancy or hit offset changed
+                (`OccupancyGrid.last_change`).
+
+        A field value depends on the mass within the blur's radius, a cell's mass on the occupied
+        cells next to it; so only the tiles within radius + 1 of a changed cell are recomputed,
+        each from its own window of the grid, with the same operations in the same order as the
+        whole-grid build (tests/pipeline/test_slam_speed.py checks it to the bit). A scan changes
+        a few hundred cells along the walls it sees; a rebuild redoes the whole floor.
+        """
+        if not self.splatted:
+            raise ValueError("update needs a field built with hit offsets")
+        if len(cells) == 0:
+            return
+        r = self._radius
+        reach = r + 1
+        size = max(_TILE, 2 * reach + 1)  # a cell's reach spans at most two tiles per axis
+        ntx = -(-self.nx // size)
+        iy, ix = np.divmod(np.asarray(cells, dtype=np.int64), self.nx)
+        ty = np.clip(np.stack([(iy - reach) // size, (iy + reach) // size]), 0, -(-self.ny // size) - 1)
+        tx = np.clip(np.stack([(ix - reach) // size, (ix + reach) // size]), 0, ntx - 1)
+        tiles = np.unique((ty[:, None, :] * ntx + tx[None, :, :]).reshape(-1))
+        ty0, tx0 = np.divmod(tiles, ntx)
+        # Each tile's occupancy window: the tile ± (radius + 1) cells, cells off the grid empty.
+        win = size + 2 * reach
+        rows = (ty0 * size - reach)[:, None] + np.arange(win)
+        cols = (tx0 * size - reach)[:, None] + np.arange(win)
+        occ = occupied[np.clip(rows, 0, self.ny - 1)[:, :, None], np.clip(cols, 0, self.nx - 1)[:, None, :]]
+        occ &= ((rows >= 0) & (rows < self.ny))[:, :, None] & ((cols >= 0) & (cols < self.nx))[:, None, :]
+        b, wy, wx = np.nonzero(occ)
+        mass = splat_cells(b, wy, wx, offsets_at(rows[b, wy], cols[b, wx]), (len(tiles), win, win))
+        out = _blur_valid(mass[:, 1:-1, 1:-1], gaussian_kernel(r, self.sigma / self.resolution))
+        # Write the tiles' cells that lie on the grid into the field and its padded copy.
+        gy = (ty0 * size)[:, None] + np.arange(size)
+        gx = (tx0 * size)[:, None] + np.arange(size)
+        keep = (gy < self.ny)[:, :, None] & (gx < self.nx)[:, None, :]
+        vals = out[keep]
+        self.values[np.broadcast_to(gy[:, :, None], keep.shape)[keep],
+                    np.broadcast_to(gx[:, None, :], keep.shape)[keep]] = vals
+        flat = ((gy + _PAD)[:, :, None] * self._nxp + (gx + _PAD)[:, None, :])[keep]
+        self._flat[flat] = vals
+        self._padded = {}
+        self.peak = max(1.0, float(self.values.max()))
 
     # ------------------------------------------------------------------ lookups
     def lookup(self, points: np.ndarray) -> np.ndarray:
@@ -160,6 +219,7 @@ _CR = 0.5 * np.array([[0, 2, 0, 0], [-1, 0, 1, 0], [2, -5, 4, -1], [-1, 3, -3, 1
 _CR_WD = np.hstack([_CR, np.vstack([_CR[1:] * np.array([[1.0], [2.0], [3.0]]), np.zeros((1, 4))])])
 _GATHER_MAX = 2_000_000  # field values gathered at once by correlative_search
 _PAD = 5  # zero cells around the field's flat copy (see LikelihoodField.__init__)
+_TILE = 16  # cells per side of the tiles LikelihoodField.update recomputes
 
 
 def _catmull_rom(t: np.ndarray, derivatives: bool = True) -> np.ndarray:
@@ -188,20 +248,28 @@ def _bounding_box(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
 
 def splat(occupied: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Unit mass per occupied cell, moved to its sub-cell position by bilinear splatting (float32)."""
-    ny, nx = occupied.shape
     iy, ix = np.nonzero(occupied)
-    u = ix + offsets[iy, ix, 0]
-    v = iy + offsets[iy, ix, 1]
+    return splat_cells(np.zeros_like(iy), iy, ix, offsets[iy, ix], (1, *occupied.shape))[0]
+
+
+def splat_cells(b: np.ndarray, iy: np.ndarray, ix: np.ndarray, offsets: np.ndarray,
+                shape: tuple[int, int, int]) -> np.ndarray:
+    """`splat` of the occupied cells (b, iy, ix) (in row-major order) of a stack of grids of
+    `shape` (batch, ny, nx), with their (k, 2) offsets; mass landing off its grid is dropped."""
+    _, ny, nx = shape
+    u = ix + offsets[:, 0]
+    v = iy + offsets[:, 1]
     i0 = np.floor(u).astype(np.int64)
     j0 = np.floor(v).astype(np.int64)
     fu, fv = u - i0, v - j0
     # the four corners of every cell's splat, then one bincount
     ii = np.concatenate([i0, i0 + 1, i0, i0 + 1])
     jj = np.concatenate([j0, j0, j0 + 1, j0 + 1])
+    bb = np.concatenate([b, b, b, b])
     w = np.concatenate([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv])
     ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-    out = np.bincount(jj[ok] * nx + ii[ok], weights=w[ok], minlength=ny * nx)
-    return out.reshape(ny, nx).astype(np.float32)
+    out = np.bincount((bb[ok] * ny + jj[ok]) * nx + ii[ok], weights=w[ok], minlength=shape[0] * ny * nx)
+    return out.reshape(shape).astype(np.float32)
 
 
 def zero_pad(a: np.ndarray, pad: int, dtype: type | None = None) -> np.ndarray:
@@ -211,21 +279,31 @@ def zero_pad(a: np.ndarray, pad: int, dtype: type | None = None) -> np.ndarray:
     return out
 
 
+def gaussian_kernel(radius: int, sigma_cells: float) -> np.ndarray:
+    """The blur's 1-D kernel, exp(-k²/2σ²) for k = -radius..radius (float32)."""
+    return np.exp(-(np.arange(-radius, radius + 1) ** 2) / (2.0 * sigma_cells**2)).astype(np.float32)
+
+
 def gaussian_blur(mask: np.ndarray, radius: int, sigma_cells: float) -> np.ndarray:
     """Σ over occupied cells c within `radius` of exp(-|x-c|²/2σ²) / Σₖ exp(-k²/2σ²) (float32).
 
     The normalisation is the 1-D kernel sum, so an infinite one-cell wall peaks at exactly 1.
     """
-    kernel = np.exp(-(np.arange(-radius, radius + 1) ** 2) / (2.0 * sigma_cells**2)).astype(np.float32)
-    src = mask.astype(np.float32)
-    ny, nx = src.shape
-    padded = zero_pad(src, radius)
-    rows = np.zeros((ny + 2 * radius, nx), dtype=np.float32)  # along x (the padding rows stay 0)
+    kernel = gaussian_kernel(radius, sigma_cells)
+    return _blur_valid(zero_pad(mask.astype(np.float32), radius)[None], kernel)[0]
+
+
+def _blur_valid(src: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """The separable blur of a stack (b, ny + 2r, nx + 2r) where the kernel fits → (b, ny, nx):
+    along x, then along y, then divided by the kernel sum (float32, in this order: see update)."""
+    r = len(kernel) // 2
+    b, ny, nx = src.shape[0], src.shape[1] - 2 * r, src.shape[2] - 2 * r
+    rows = np.zeros((b, ny + 2 * r, nx), dtype=np.float32)
     for i, w in enumerate(kernel):
-        rows += w * padded[:, i:i + nx]
-    out = np.zeros_like(src)
-    for i, w in enumerate(kernel):  # then along y
-        out += w * rows[i:i + ny]
+        rows += w * src[:, :, i:i + nx]
+    out = np.zeros((b, ny, nx), dtype=np.float32)
+    for i, w in enumerate(kernel):
+        out += w * rows[:, i:i + ny]
     return out / kernel.sum()
 
 

@@ -61,6 +61,11 @@ class OccupancyGrid:
         self._hit_sum = np.zeros((0, 0, 2), dtype=np.float32)  # Σ hit offset from the cell centre (m)
         self._hit_n = np.zeros((0, 0), dtype=np.float32)
         self.revision = 0  # bumped on every change, so derived fields know when to rebuild
+        # What the last `insert` changed, for fields that update in place instead of rebuilding:
+        # (revision before, revision after, flat indices of the cells whose hit offset changed or
+        # whose occupancy at OCCUPIED_PROB flipped). A growth of the grid is part of the insert.
+        self.last_change: tuple[int, int, np.ndarray] | None = None
+        self._mark = np.zeros(0, dtype=bool)  # scratch: cells a scan's rays crossed (kept all False)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -106,7 +111,9 @@ class OccupancyGrid:
         self.revision += 1
 
     # ------------------------------------------------------------------ updates
-    def insert(self, origin: np.ndarray, hits: np.ndarray, free_rays: np.ndarray | None = None) -> None:
+    def insert(
+        self, origin: np.ndarray, hits: np.ndarray, free_rays: np.ndarray | None = None, tail: float = 0.0
+    ) -> None:
         """Insert one scan.
 
         Args:
@@ -114,49 +121,82 @@ class OccupancyGrid:
             hits: beam endpoints (n, 2) that returned an echo (marked occupied, their rays cleared).
             free_rays: endpoints whose rays clear space (default: `hits`); pass a subsample of
                 `hits` to save time: free space is smooth, walls are not.
+            tail: > 0: every hit's ray also clears its last `tail` metres (before the free margin),
+                so the cells in front of each wall are cleared by all rays, open space by
+                `free_rays` only (the same cells, a fraction of the samples).
         """
         origin = np.asarray(origin, dtype=float)
         hits = np.asarray(hits, dtype=float).reshape(-1, 2)
         rays = hits if free_rays is None else np.asarray(free_rays, dtype=float).reshape(-1, 2)
         if len(hits) == 0:
             return
+        rev0 = self.revision
         lo = np.minimum(hits.min(axis=0), origin)
         hi = np.maximum(hits.max(axis=0), origin)
         self.ensure(lo[0], lo[1], hi[0], hi[1])
         r = self.resolution
-        free = np.zeros(self.log.size, dtype=bool)
-        if len(rays):
-            delta = rays - origin
-            length = np.hypot(delta[:, 0], delta[:, 1])
-            step = 0.5 * r
-            k = int(np.ceil(length.max() / step)) + 1
-            t = np.arange(k) * step  # distance along the ray
-            # Samples t < length - margin of each ray, concatenated (rays differ in length:
-            # a rectangular rays × longest-ray array would be mostly discarded).
-            counts = np.searchsorted(t, length - max(r, self.free_margin), side="left")
-            ray = np.repeat(np.arange(len(rays)), counts)
-            along = t[np.arange(len(ray)) - np.repeat(np.cumsum(counts) - counts, counts)]
-            unit = delta / np.maximum(length, 1e-9)[:, None]
-            px = origin[0] + unit[ray, 0] * along
-            py = origin[1] + unit[ray, 1] * along
-            free[self._flat(px, py)] = True
-        hit = np.zeros(self.log.size, dtype=bool)
         hit_idx = self._flat(hits[:, 0], hits[:, 1])
-        hit[hit_idx] = True
+        cells, which = np.unique(hit_idx, return_inverse=True)  # sums per hit cell, not per grid cell
+        free = self._crossed(origin, rays, hits if tail > 0 else hits[:0], tail, cells)
         cx = self.x0 + (hit_idx % self.nx + 0.5) * r
         cy = self.y0 + (hit_idx // self.nx + 0.5) * r
-        cells, which = np.unique(hit_idx, return_inverse=True)  # sums per hit cell, not per grid cell
         which = which.reshape(-1)
         sums = self._hit_sum.reshape(-1, 2)
         sums[cells, 0] += np.bincount(which, weights=hits[:, 0] - cx).astype(np.float32)
         sums[cells, 1] += np.bincount(which, weights=hits[:, 1] - cy).astype(np.float32)
         self._hit_n.reshape(-1)[cells] += np.bincount(which).astype(np.float32)
-        free &= ~hit
+        # Each touched cell: one addition, then the clamp (free and hit cells are disjoint). Only
+        # the touched cells, not whole-grid masks: the grid is the floor, a scan a part of it.
         flat = self.log.reshape(-1)
-        flat[free] += self.l_free
-        flat[hit] += self.l_occ
-        np.clip(flat, self.l_min, self.l_max, out=flat)
+        thr = math.log(OCCUPIED_PROB / (1.0 - OCCUPIED_PROB))
+        was = flat[free] > thr
+        freed = flat[free] + self.l_free
+        np.clip(freed, self.l_min, self.l_max, out=freed)
+        flat[free] = freed
+        hit = flat[cells] + self.l_occ
+        np.clip(hit, self.l_min, self.l_max, out=hit)
+        flat[cells] = hit
         self.revision += 1
+        self.last_change = (rev0, self.revision, np.concatenate([cells, free[was & ~(freed > thr)]]))
+
+    def _crossed(
+        self, origin: np.ndarray, rays: np.ndarray, tails: np.ndarray, tail: float, hit_cells: np.ndarray
+    ) -> np.ndarray:
+        """Flat indices (ascending, each once) of the cells the rays from `origin` clear: samples
+        every half cell up to the free margin before each end point — from the origin for `rays`,
+        from `tail` metres before that for `tails` (the same sample positions) — hit cells
+        excluded."""
+        if len(rays) + len(tails) == 0:
+            return hit_cells[:0]
+        r = self.resolution
+        ends = np.concatenate([rays, tails]) if len(tails) else rays
+        delta = ends - origin
+        length = np.hypot(delta[:, 0], delta[:, 1])
+        step = 0.5 * r
+        k = int(np.ceil(length.max() / step)) + 1
+        t = np.arange(k) * step  # distance along the ray
+        # Samples first <= t < length - margin of each ray, concatenated (rays differ in length:
+        # a rectangular rays × longest-ray array would be mostly discarded).
+        stop = length - max(r, self.free_margin)
+        counts = np.searchsorted(t, stop, side="left")
+        first = np.zeros(len(ends), dtype=np.int64)
+        if len(tails):
+            first[len(rays):] = np.minimum(np.searchsorted(t, stop[len(rays):] - tail, side="left"),
+                                           counts[len(rays):])
+            counts = counts - first
+        ray = np.repeat(np.arange(len(ends)), counts)
+        along = t[np.arange(len(ray)) - np.repeat(np.cumsum(counts) - counts - first, counts)]
+        unit = delta / np.maximum(length, 1e-9)[:, None]
+        px = origin[0] + unit[ray, 0] * along
+        py = origin[1] + unit[ray, 1] * along
+        if self._mark.size != self.log.size:
+            self._mark = np.zeros(self.log.size, dtype=bool)
+        mark = self._mark
+        mark[self._flat(px, py)] = True
+        mark[hit_cells] = False
+        free = np.flatnonzero(mark)
+        mark[free] = False
+        return free
 
     def _flat(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         ix = np.floor((x - self.x0) / self.resolution).astype(np.int64)
@@ -182,9 +222,16 @@ class OccupancyGrid:
         """(ny, nx, 2) mean hit position in each cell relative to its centre, in cells (−0.5..0.5)."""
         off = np.zeros_like(self._hit_sum)
         cells = np.flatnonzero(self._hit_n)  # only cells with hits (a few % of the grid); others 0
-        mean = self._hit_sum.reshape(-1, 2)[cells] / (self._hit_n.reshape(-1)[cells, None] * self.resolution)
-        off.reshape(-1, 2)[cells] = np.minimum(np.maximum(mean, -0.5), 0.5)
+        off.reshape(-1, 2)[cells] = self._mean_offsets(cells)
         return off
+
+    def hit_offsets_at(self, iy: np.ndarray, ix: np.ndarray) -> np.ndarray:
+        """(k, 2) `hit_offsets()` at cells (iy, ix) that have hits (every occupied cell has)."""
+        return self._mean_offsets(iy * self.nx + ix)
+
+    def _mean_offsets(self, cells: np.ndarray) -> np.ndarray:
+        mean = self._hit_sum.reshape(-1, 2)[cells] / (self._hit_n.reshape(-1)[cells, None] * self.resolution)
+        return np.minimum(np.maximum(mean, -0.5), 0.5)
 
     def snapshot(self) -> tuple[GridSpec, np.ndarray]:
         """(spec, probability) copy for a display (the TUI's map panel)."""

@@ -400,7 +400,7 @@ def optimise_with_loop_stats(
         pose = new[nd.index]
         world = transform_points(pose, nd.points.astype(float))
         origin = transform_points(pose, nd.origin.reshape(1, 2))[0]
-        grid.insert(origin, world, world[:: max(1, params.free_ray_stride)])
+        params.insert_scan(grid, origin, world)
     return new, stats, grid
 
 

@@ -245,7 +245,7 @@ def test_live_odometry_lookup_equals_se2_interpolate():
     np.testing.assert_allclose(wrap(got[:, 2] - expected[:, 2]), 0.0, atol=1e-12)
 
 
-def test_offline_settings_always_search(monkeypatch):
+def test_search_only_when_lost_false_always_searches(monkeypatch):
     import pipeline.slam.frontend as frontend
 
     calls = []
@@ -256,7 +256,6 @@ def test_offline_settings_always_search(monkeypatch):
         return real_search(*args, **kwargs)
 
     monkeypatch.setattr(frontend, "correlative_search", counted)
-    assert frontend.SlamParams.offline().search_only_when_lost is False
     slam = frontend.ScanMatchingSlam(frontend.SlamParams(search_only_when_lost=False))
     rng = np.random.default_rng(5)
     for x in (2.0, 2.05, 2.1):

@@ -4,10 +4,10 @@
         [--scans N] [--variant both|before|after] [--loop-closure auto|on|off]
 
 Runs `run_slam` on the bag (default settings: `SlamParams.offline()`, loop closure when the
-trajectory is longer than a room, as `wifi-survey slam BAG` does) once with the settings of
-before this change (`LEGACY`: every ray clears free space, the field rebuilt over the whole map
-after each keyframe, the search on every matched scan) and once with today's, in this process,
-and prints CPU seconds (`time.process_time`) per stage and the speed over real time. Stages are
+trajectory is longer than a room, as `wifi-survey slam BAG` does) once on the old path
+(`LEGACY`: the likelihood field rebuilt over the whole map after each keyframe) and once on the
+new one (updated in place around the cells the keyframe changed), in this process, and prints
+CPU seconds (`time.process_time`) per stage and the speed over real time. Stages are
 timed by wrapping the functions that implement them; "rest of the front end" is what the front
 end spends outside them (reading the bag, LaserScan → points, de-skew, voxel filters, quality
 checks), "final map" what the pose graph spends outside the loop search and the solve (moving the
@@ -44,10 +44,8 @@ from pipeline.slam.ate import ate
 from pipeline.slam.frontend import ScanMatchingSlam, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
 
-# The offline settings of before this change (docs/slam-speed.md says what each one costs).
-LEGACY = dataclasses.replace(
-    SlamParams.offline(), free_ray_stride=1, incremental_field=False, search_only_when_lost=False
-)
+# The old path: the likelihood field rebuilt over the whole map after every keyframe.
+LEGACY = dataclasses.replace(SlamParams.offline(), incremental_field=False)
 
 STAGES = (
     ("insert", "front end: map insertion (occupancy.insert)"),

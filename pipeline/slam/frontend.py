@@ -89,14 +89,13 @@ class SlamParams:
             voxel=0.03,
             max_points=1200,
             map_voxel=0.01,
-            free_ray_stride=8,
-            free_tail=0.3,
+            free_ray_stride=1,
             linear_window=0.15,
             angular_window=math.radians(4.0),
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
-            search_only_when_lost=True,
+            search_only_when_lost=False,
         )
 
 

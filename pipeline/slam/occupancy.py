@@ -185,14 +185,31 @@ class OccupancyGrid:
                                            counts[len(rays):])
             counts = counts - first
         ray = np.repeat(np.arange(len(ends)), counts)
-        along = t[np.arange(len(ray)) - np.repeat(np.cumsum(counts) - counts - first, counts)]
+        pos = np.arange(len(ray))
+        pos -= np.repeat(np.cumsum(counts) - counts - first, counts)
+        along = t[pos]
         unit = delta / np.maximum(length, 1e-9)[:, None]
-        px = origin[0] + unit[ray, 0] * along
-        py = origin[1] + unit[ray, 1] * along
+        # origin + unit·along, then `_flat`'s cell arithmetic, in place: the same operations on
+        # ~10⁵ samples per scan without a temporary for each step.
+        cell = None
+        for axis, (o, lo, n) in enumerate(((origin[0], self.x0, self.nx), (origin[1], self.y0, self.ny))):
+            p = unit[ray, axis]
+            p *= along
+            p += o
+            p -= lo
+            p /= r
+            np.floor(p, out=p)
+            i = p.astype(np.int64)
+            np.clip(i, 0, n - 1, out=i)
+            if cell is None:
+                cell = i
+            else:
+                i *= self.nx
+                cell += i
         if self._mark.size != self.log.size:
             self._mark = np.zeros(self.log.size, dtype=bool)
         mark = self._mark
-        mark[self._flat(px, py)] = True
+        mark[cell] = True
         mark[hit_cells] = False
         free = np.flatnonzero(mark)
         mark[free] = False

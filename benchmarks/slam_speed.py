@@ -5,8 +5,10 @@
 
 Runs `run_slam` on the bag (default settings: `SlamParams.offline()`, loop closure when the
 trajectory is longer than a room, as `wifi-survey slam BAG` does) once on the old path
-(`LEGACY`: the likelihood field rebuilt over the whole map after each keyframe) and once on the
-new one (updated in place around the cells the keyframe changed), in this process, and prints
+(`LEGACY`: every ray cleared whole, the search on every matched scan, the likelihood field
+rebuilt over the whole map after each keyframe) and once on the new one (every 8th ray whole and
+every ray's last 0.3 m, the search only when tracking is lost, the field updated in place around
+the cells the keyframe changed), in this process, and prints
 CPU seconds (`time.process_time`) per stage and the speed over real time. Stages are
 timed by wrapping the functions that implement them; "rest of the front end" is what the front
 end spends outside them (reading the bag, LaserScan → points, de-skew, voxel filters, quality
@@ -44,8 +46,10 @@ from pipeline.slam.ate import ate
 from pipeline.slam.frontend import ScanMatchingSlam, SlamParams
 from pipeline.slam.occupancy import OccupancyGrid
 
-# The old path: the likelihood field rebuilt over the whole map after every keyframe.
-LEGACY = dataclasses.replace(SlamParams.offline(), incremental_field=False)
+# The old path: every point clears its whole ray, the search runs on every matched scan, and the
+# likelihood field is rebuilt over the whole map after every keyframe.
+LEGACY = dataclasses.replace(SlamParams.offline(), free_ray_stride=1, free_tail=0.0,
+                             search_only_when_lost=False, incremental_field=False)
 
 STAGES = (
     ("insert", "front end: map insertion (occupancy.insert)"),

@@ -89,13 +89,17 @@ class SlamParams:
             voxel=0.03,
             max_points=1200,
             map_voxel=0.01,
-            free_ray_stride=1,
+            # Measured on the 20-minute corridor (docs/slam-speed.md): every 8th point clearing its
+            # whole ray and every point its last 0.3 m, and the search skipped while tracking,
+            # 189 → 110 s CPU, ATE 3.85 → 3.35 cm; office 0.54 → 0.55 cm.
+            free_ray_stride=8,
+            free_tail=0.3,
             linear_window=0.15,
             angular_window=math.radians(4.0),
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
-            search_only_when_lost=False,
+            search_only_when_lost=True,
         )
 
 

@@ -243,12 +243,18 @@ class OccupancyGrid:
         return off
 
     def hit_offsets_at(self, iy: np.ndarray, ix: np.ndarray) -> np.ndarray:
-        """(k, 2) `hit_offsets()` at cells (iy, ix) that have hits (every occupied cell has)."""
+        """(k, 2) `hit_offsets()` at cells (iy, ix)."""
         return self._mean_offsets(iy * self.nx + ix)
 
     def _mean_offsets(self, cells: np.ndarray) -> np.ndarray:
-        mean = self._hit_sum.reshape(-1, 2)[cells] / (self._hit_n.reshape(-1)[cells, None] * self.resolution)
-        return np.minimum(np.maximum(mean, -0.5), 0.5)
+        """Mean hit offsets (cells, clamped to ±0.5) of `cells`; 0 where a cell has no hits (a map
+        made from an image has occupied cells without any)."""
+        n = self._hit_n.reshape(-1)[cells]
+        off = np.zeros((len(cells), 2), dtype=self._hit_sum.dtype)
+        has = n != 0
+        mean = self._hit_sum.reshape(-1, 2)[cells[has]] / (n[has, None] * self.resolution)
+        off[has] = np.minimum(np.maximum(mean, -0.5), 0.5)
+        return off
 
     def snapshot(self) -> tuple[GridSpec, np.ndarray]:
         """(spec, probability) copy for a display (the TUI's map panel)."""

@@ -67,8 +67,10 @@ class PriorMapGrid(OccupancyGrid):
         self._prior = prior
         self._freeze()
 
-    def insert(self, origin: np.ndarray, hits: np.ndarray, free_rays: np.ndarray | None = None) -> None:
-        super().insert(origin, hits, free_rays)
+    def insert(
+        self, origin: np.ndarray, hits: np.ndarray, free_rays: np.ndarray | None = None, tail: float = 0.0
+    ) -> None:
+        super().insert(origin, hits, free_rays, tail)
         idx = self._prior_idx
         self.log.reshape(-1)[idx] = self._prior_log
         self._hit_sum.reshape(-1, 2)[idx] = self._prior_sum

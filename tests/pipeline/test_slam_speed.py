@@ -133,3 +133,27 @@ def test_every_eighth_full_ray_and_all_tails_map_the_room_as_all_rays_do():
     # measured: 4 of 1,685 occupied cells differ, 226 of 37,150 known ones (40 scans of the office)
     assert (occ ^ occ_fast).sum() <= 0.005 * occ.sum()
     assert (every.known() ^ fast.known()).sum() <= 0.01 * every.known().sum()
+
+
+def test_field_update_on_a_map_from_an_image_and_on_a_saved_map_equals_the_rebuild():
+    from pipeline.grid import GridSpec
+    from pipeline.slam.mapio import PIX_FREE, PIX_OCCUPIED
+    from pipeline.slam.prior_map import PriorMapGrid, grid_from_pixels
+
+    pixels = np.full((500, 500), PIX_FREE, dtype=np.uint8)
+    pixels[[0, -1], :] = PIX_OCCUPIED  # walls without sub-cell hit positions
+    pixels[:, [0, -1]] = PIX_OCCUPIED
+    rng = np.random.default_rng(4)
+    for grid in (grid_from_pixels(GridSpec(-6.0, -6.0, 0.04, 500, 500), pixels), None):
+        if grid is None:  # a saved map that a later session extends (with ray tails)
+            grid = PriorMapGrid(_drive_maps(3, 0.0))
+        field = _rebuilt(grid)
+        shape = grid.log.shape
+        pose = np.array([4.0, 4.0, 0.3])
+        pts = _world_scan(pose, rng)
+        grid.insert(pose[:2], pts, pts[::8], tail=0.3)
+        assert grid.log.shape == shape  # (a growth makes the front end rebuild instead)
+        field.update(grid.occupied(), grid.hit_offsets_at, grid.last_change[2])
+        full = _rebuilt(grid)
+        assert np.isfinite(field.values).all()
+        assert np.array_equal(field.values, full.values) and field.peak == full.peak

@@ -2,15 +2,23 @@
 
 For each world (the packaged office, every world TOML under robot/sim/worlds/ and tests/data/),
 `headless_survey` runs the autopilot from no map (live LiDAR pose by default) inside the world's
-survey area and reports when ≥ 95 % of the reachable 0.33 m cells had ≥ 3 WiFi scans, the
-collisions, and the scans-per-cell spread. The benchmark (not the autopilot) then reads the true
-map and computes the best offline plan at the same speed and dwell: a boustrophedon over the
-true reachable cells (robot/exploration.py's sweep, on the world's exact free space), timed as
-95 % × cells × 3 scans × the scan period (a lane crossed at the speed that gives each cell its
-three scans, the least any plan can spend) plus the transit between lanes (route length beyond
-one cell per cell, at `survey.survey_speed`). Target: autopilot / offline ≤ 1.3, collisions 0.
+survey area and reports when ≥ 95 % of the reachable 0.33 m cells (true map: a cell holding a
+point ≥ the robot radius from every wall and piece of furniture, inside the area) had ≥ 3 WiFi
+scans, the collisions by kind, and the scans-per-cell spread. `--dynamic`: people walk
+(`[sim] people`) and the furniture is moved (`furniture_shift_m`, `furniture_seed`); the true map
+is then the moved one.
 
-    nice -n 10 .venv/bin/python -m benchmarks.autonomy_bench [--duration 1200] [--worlds office ...]
+The benchmark (not the autopilot) then reads the true map and computes the best offline plan at
+the same speed and dwell: 95 % × cells × 3 scans × the scan period (a cell crossed at the speed
+that gives it its three scans, or stood in for them: the least any plan can spend, since one
+scan counts for one cell) plus the transit of a boustrophedon over the true reachable cells
+(robot/exploration.py's sweep on the world's exact free space): its length beyond one cell per
+cell, at `survey.survey_speed` (the governor caps speed at ½ cell per scan dwell, ≈ 0.45 m/s in
+the simulator, above the 0.2 m/s survey speed, so the two plans drive at the same speed).
+Target: autopilot / offline ≤ 1.3, collisions 0.
+
+    OPENBLAS_NUM_THREADS=1 nice -n 10 .venv/bin/python -m benchmarks.autonomy_bench \\
+        [--factor 1.35 | --duration S] [--worlds office ...] [--dynamic]
 """
 
 from __future__ import annotations
@@ -33,9 +41,11 @@ from robot.factory import reachable_cell_mask
 from robot.gridsurvey import build_plan_grid
 from robot.runner import headless_survey
 from robot.sim import default_world, load_world
+from robot.sim.rearrange import Rearrangement, rearrange
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SHARE = 0.95
+TARGET_RATIO = 1.3
 
 
 def find_worlds() -> dict[str, Any]:
@@ -69,45 +79,75 @@ def offline_plan_s(world: Any, config: Config) -> tuple[float, int, float]:
     return dwell + transit, n, length
 
 
-def run_world(name: str, world: Any, config: Config, duration: float) -> dict[str, Any]:
+def dynamic_variant(world: Any, config: Config, shift_m: float, seed: int) -> tuple[Any, Config]:
+    """The world with its furniture moved (`shift_m`, `seed`) and a config whose people walk."""
+    moved = rearrange(world, Rearrangement(shift_m, seed=seed))
+    return moved, replace_section(config, "sim", people=True, furniture_shift_m=shift_m, furniture_seed=seed)
+
+
+def run_world(name: str, world: Any, config: Config, duration: float | None, factor: float) -> dict[str, Any]:
+    best, cells, length = offline_plan_s(world, config)
+    sim_s = duration if duration is not None else math.ceil(factor * best)
     cpu0 = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
-        r = headless_survey(config, duration, Path(tmp) / "bag", world=world)
+        r = headless_survey(config, sim_s, Path(tmp) / "bag", world=world)
     cpu = time.process_time() - cpu0
-    best, cells, length = offline_plan_s(world, config)
     q = r.quality
     return {
         "world": name, "cells": cells, "time_s": r.time_to_target_s, "offline_s": best,
         "ratio": (r.time_to_target_s / best) if r.time_to_target_s is not None else math.inf,
         "at_target": q["coverage_at_target"], "min": q["scans_per_cell_min"],
         "median": q["scans_per_cell_median"], "cv": q["scans_per_cell_cv"], "collisions": r.collisions,
-        "sim_s": duration, "cpu_s": cpu, "route_m": length,
+        "by_kind": r.collisions_by_kind, "sim_s": sim_s, "cpu_s": cpu, "route_m": length,
+        "drops": sum("dropped" in e for e in r.events),
     }
+
+
+def format_row(row: dict[str, Any]) -> str:
+    """One markdown table row (docs/autonomy.md)."""
+    t = f"{row['time_s']:.0f} s" if row["time_s"] is not None else f"not in {row['sim_s']:.0f} s"
+    ratio = f"{row['ratio']:.2f}" if math.isfinite(row["ratio"]) \
+        else f"> {row['sim_s'] / row['offline_s']:.2f}"
+    kinds = ", ".join(f"{k} {v}" for k, v in sorted(row["by_kind"].items()) if v) or "none"
+    return (f"| {row['label']} | {row['cells']} | {t} | {row['offline_s']:.0f} s | {ratio} | "
+            f"{100 * row['at_target']:.1f} % | {row['min']}/{row['median']:g}/{row['cv']:.2f} | "
+            f"{row['collisions']} ({kinds}) | {row['cpu_s']:.0f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--duration", type=float, default=1200.0, help="simulated seconds per world")
+    ap.add_argument("--duration", type=float, help="simulated seconds per world (default: --factor)")
+    ap.add_argument("--factor", type=float, default=1.35,
+                    help="simulated time per world as a multiple of its offline plan (default 1.35)")
     ap.add_argument("--worlds", nargs="*", help="world names to run (default: all found)")
     ap.add_argument("--pose", choices=("lidar", "odom"), default="lidar", help="live pose estimator")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--dynamic", action="store_true", help="people walk and the furniture is moved")
+    ap.add_argument("--shift", type=float, default=0.3, help="--dynamic: furniture moved up to this far (m)")
+    ap.add_argument("--furniture-seed", type=int, default=2, help="--dynamic: which rearrangement")
     args = ap.parse_args(argv)
     config = replace_section(Config(), "lidar", pose_estimator=args.pose)
     config = replace_section(config, "sim", seed=args.seed)
     worlds = find_worlds()
     names = args.worlds or list(worlds)
-    print(f"autonomy benchmark: seed {args.seed}, {args.pose} pose, {args.duration:.0f} s simulated "
-          f"per world, target {TARGET_SHARE:.0%} of the reachable cells at "
-          f"≥ {config.survey.samples_per_cell} scans")
-    print(f"{'world':<14}{'cells':>6}{'to target s':>12}{'offline s':>10}{'ratio':>7}{'at target':>10}"
-          f"{'min/med/cv':>14}{'collisions':>11}{'CPU s':>7}")
+    unknown = sorted(set(names) - set(worlds))
+    if unknown:
+        ap.error(f"unknown world(s) {', '.join(unknown)}; known: {', '.join(worlds)}")
+    variant = f"people + furniture moved ≤ {args.shift:g} m (seed {args.furniture_seed})" \
+        if args.dynamic else "empty, furniture as in the file"
+    print(f"autonomy benchmark: seed {args.seed}, {args.pose} pose, {variant}; target {TARGET_SHARE:.0%} "
+          f"of the reachable cells at ≥ {config.survey.samples_per_cell} scans in ≤ {TARGET_RATIO}× "
+          f"the offline plan")
+    print("| world | reachable cells | time to 95 % at ≥ 3 scans | best offline plan | ratio | at target "
+          "at the end | scans/cell min/median/CV | collisions (by kind) | CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in names:
-        row = run_world(name, worlds[name], config, args.duration)
-        t = f"{row['time_s']:.0f}" if row["time_s"] is not None else f"> {row['sim_s']:.0f}"
-        spread = f"{row['min']}/{row['median']:g}/{row['cv']:.2f}"
-        print(f"{name:<14}{row['cells']:>6}{t:>12}{row['offline_s']:>10.0f}{row['ratio']:>7.2f}"
-              f"{100 * row['at_target']:>9.1f}%{spread:>14}{row['collisions']:>11}{row['cpu_s']:>7.0f}",
-              flush=True)
+        world, cfg = worlds[name], config
+        if args.dynamic:
+            world, cfg = dynamic_variant(world, config, args.shift, args.furniture_seed)
+        row = run_world(name, world, cfg, args.duration, args.factor)
+        row["label"] = f"{name}{' (dynamic)' if args.dynamic else ''}"
+        print(format_row(row), flush=True)
     return 0
 
 

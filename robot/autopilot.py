@@ -50,13 +50,12 @@ from robot.exploration import (
     PlanGrid,
     Point,
     astar,
-    cell_targets,
+    cover_route,
     coverage_cells,
     frontier_goal,
     path_length,
     plan_map,
     reachable_mask,
-    sweep_route,
 )
 
 if TYPE_CHECKING:
@@ -70,7 +69,7 @@ MAX_TURN_RATE = 1.5  # rad/s while following (the teleop cap)
 MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration accurate)
 HEADING_GAIN = 3.0
 REVERSE_SWITCH_RAD = math.radians(110)  # heading error that flips forward ↔ reverse driving
-AVOID_M = 0.05  # lidar guard: clearance kept beyond the robot radius
+AVOID_M = 0.02  # lidar guard: clearance beyond the robot radius (a wall row's cells need the robot close)
 LASER_X_M = 0.0435  # base_link → laser (URDF)
 ARRIVE_WAIT_S = 2.0  # at a standpoint, the frontier has this long to disappear
 STUCK_S = 6.0  # no progress along the route for this long → give up its goal
@@ -78,7 +77,9 @@ REPLAN_S = 1.0  # map refresh and replanning period (simulated / robot time)
 OWN_MAP_MAX_RANGE_M = 8.0  # farther returns add little to a room's map and cost the most
 OWN_MAP_S = 0.5  # odometry only: insert a lidar scan into the autopilot's own map this often
 BOUNDS_MARGIN_M = 0.5  # the planning window: the bounds' box plus this
-MIN_SPEED = 0.05  # m/s: slowest lane speed (a cell missing many scans is finished on later passes)
+MIN_SPEED = 0.03  # m/s: slowest speed in a cell still short of scans (a corner the route only clips)
+EXIT_LOOK_M = 0.7  # how far along the route to look for where it leaves the robot's coverage cell
+DWELL_SLACK_S = 0.5  # standing in a short cell at a route's end: its missing scans × period + this
 
 
 @dataclass(frozen=True)
@@ -241,6 +242,26 @@ class PurePursuit:
         u = 0.0 if seg == 0 else (s_target - self._cum[j]) / seg
         return ax + u * (bx - ax), ay + u * (by - ay)
 
+    def distance_in_cell(self, spec: GridSpec, cell: Cell, look_m: float) -> float:
+        """How far the route runs on from the current progress before it leaves coverage cell
+        `cell` of `spec` (at most `look_m`; the rest of the route when it ends inside)."""
+        s = self.s_done + np.arange(0.0, look_m + 1e-9, 0.02)
+        s = s[s <= self.length]
+        if len(s) == 0:
+            return 0.0
+        cum = np.asarray(self._cum)
+        pts = np.asarray(self.route)
+        j = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(self.route) - 2)
+        seg = cum[j + 1] - cum[j]
+        u = np.where(seg > 0, (s - cum[j]) / np.where(seg > 0, seg, 1.0), 0.0)[:, None]
+        xy = pts[j] + u * (pts[j + 1] - pts[j])
+        out = (np.floor((xy[:, 0] - spec.x0) / spec.cell) != cell[0]) | \
+            (np.floor((xy[:, 1] - spec.y0) / spec.cell) != cell[1])
+        if out[0]:  # the robot is beside the route, in a cell it only brushes: assume half a cell
+            return 0.5 * spec.cell
+        k = int(np.argmax(out)) if out.any() else len(s) - 1
+        return float(s[k] - self.s_done)
+
     def skip(self) -> None:
         """Jump to the next segment (blocked: go around as an operator would)."""
         self.seg = min(len(self.route) - 2, self.seg + 1)
@@ -323,6 +344,8 @@ class Autopilot:
         self._scan_period_s = config.wifi.period_s if config.wifi.period_s > 0 else 1.0
         self._counts: tuple[GridSpec, np.ndarray] | None = None
         self._arrived: tuple[Point, int] | None = None  # explore: (standpoint, when reached)
+        self._dwell: tuple[Cell, int] | None = None  # cover: (cell stood in, until when)
+        self._cell_speed: tuple[tuple[int, int, int, int], float] | None = None  # (cell, missing, plan) → m/s
         self.driven_m = 0.0  # along the estimated pose since the start: an upper bound of the way home
         self._last_pose: Pose2D | None = None
 
@@ -447,14 +470,35 @@ class Autopilot:
             return  # keep driving the current pass
         spec = self._counts[0] if self._counts is not None else None
         assert spec is not None
-        targets = cell_targets(grid, spec, want)
-        route = sweep_route(grid, spec, targets, start)
-        if len(route) < 2:
-            for c in targets:  # nowhere to drive: every wanted cell is where the robot stands
-                self.dropped_cells.add(c)
+        if self._dwell_here(now_ns, pose, spec, want):
+            return
+        route, cells = cover_route(grid, spec, self.reach, want, start)
+        if len(route) < 2:  # no wanted cell connects to the robot on the cell graph
+            short = {(int(x), int(y)) for y, x in zip(*np.nonzero(want), strict=True)}
+            self.dropped_cells.update(short)
+            self._notice(now_ns, f"{len(short)} cells short of scans cannot be reached: dropped")
             return
         self.passes += 1
-        self._start_route(now_ns, pose, "cover", route, cells=set(targets))
+        self._start_route(now_ns, pose, "cover", route, cells=cells)
+
+    def _dwell_here(self, now_ns: int, pose: Pose2D, spec: GridSpec, want: np.ndarray) -> bool:
+        """At the end of a route, in a cell still short of scans: stand still for its missing scans
+        (once per visit, at most missing × period + DWELL_SLACK_S) rather than plan a route back."""
+        ix, iy, inside = spec.index(np.array([pose.x]), np.array([pose.y]))
+        if not inside[0] or not want[iy[0], ix[0]]:
+            self._dwell = None
+            return False
+        cell = (int(ix[0]), int(iy[0]))
+        if self._dwell is None or self._dwell[0] != cell:
+            assert self._counts is not None
+            missing = self.target_scans - int(self._counts[1][cell[1], cell[0]])
+            self._dwell = (cell, now_ns + int((missing * self._scan_period_s + DWELL_SLACK_S) * NS_PER_S))
+        if now_ns >= self._dwell[1]:
+            return False  # dwelt long enough here: plan on (the cell stays wanted for later)
+        self._plan = None
+        self.phase = "cover"
+        self._next_replan_ns = min(self._next_replan_ns or now_ns, now_ns + int(0.2 * NS_PER_S))
+        return True
 
     # ------------------------------------------------------------------ battery-aware return
     def _path_home(self, start: Point) -> list[Point] | None:
@@ -587,7 +631,16 @@ class Autopilot:
         missing = self.target_scans - int(counts[iy[0], ix[0]])
         if missing <= 0:
             return self.speed
-        return max(MIN_SPEED, min(self.speed, spec.cell / (missing * self._scan_period_s)))
+        # Cross what is left of the cell in the time its missing scans take, set when the robot
+        # enters the cell or a scan is counted there: as scans come in, both shrink together and
+        # the speed stays (cell / missing would speed up after each scan and leave the cell a scan
+        # short).
+        key = (int(ix[0]), int(iy[0]), missing, id(self._plan))
+        if self._cell_speed is None or self._cell_speed[0] != key:
+            left = self._plan.follower.distance_in_cell(spec, key[:2], EXIT_LOOK_M)
+            v = max(MIN_SPEED, min(self.speed, left / (missing * self._scan_period_s)))
+            self._cell_speed = (key, v)
+        return self._cell_speed[1]
 
     def _steer(self, now_ns: int, pose: Pose2D, target: Point, speed: float) -> TeleopState:
         dx, dy = target[0] - pose.x, target[1] - pose.y

@@ -10,8 +10,10 @@ unknown, as `pipeline.slam.occupancy` makes it) — and on the operator's bounds
 * `frontier_mask` / `frontier_clusters`: known-free cells next to unknown cells inside the bounds;
   exploration drives to the nearest reachable one until none is left (the area is closed);
 * `reachable_mask`, `astar`, `shortcut`: where the robot can get to, and how;
-* `cell_targets` / `sweep_route`: a greedy boustrophedon over the coverage cells that still
-  need scans;
+* `cell_targets` / `cover_route`: the coverage cells that still need scans, visited in a
+  travelling-salesman order (nearest neighbour, then 2-opt) on the graph of the reachable
+  coverage cells, so cells that have their scans are crossed only on the shortest way between
+  two that do not; `sweep_route` (a greedy boustrophedon) is the offline benchmark's plan.
 """
 
 from __future__ import annotations
@@ -19,10 +21,13 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from pipeline.grid import GridSpec
 from robot.aggregates import polygon_mask
@@ -423,6 +428,108 @@ def sweep_route(grid: PlanGrid, spec: GridSpec, targets: dict[Cell, Point], star
     return dedupe(route)
 
 
+def cover_order(dist: np.ndarray, budget_s: float = 0.05) -> list[int]:
+    """An open travelling-salesman order over the nodes of `dist` ((n, n) path lengths, finite),
+    starting at node 0 and ending anywhere: nearest neighbour, then 2-opt moves (reverse a stretch
+    of the tour when that shortens it) until none helps or `budget_s` of CPU is spent."""
+    n = len(dist)
+    if n <= 2:
+        return list(range(n))
+    seen = np.zeros(n, dtype=bool)
+    tour = [0]
+    seen[0] = True
+    for _ in range(n - 1):
+        row = np.where(seen, np.inf, dist[tour[-1]])
+        nxt = int(np.argmin(row))
+        tour.append(nxt)
+        seen[nxt] = True
+    t = np.array(tour)
+    deadline = time.process_time() + budget_s
+    improved = True
+    while improved and time.process_time() < deadline:
+        improved = False
+        for i in range(1, n - 1):
+            # reverse t[i..j]: edges (t[i-1], t[i]) and (t[j], t[j+1]) become (t[i-1], t[j]), (t[i], t[j+1])
+            a, b = t[i - 1], t[i]
+            js = np.arange(i + 1, n)
+            after = np.append(t[i + 2:], -1)  # t[j+1]; -1: j is the open end (no edge after it)
+            has_next = after >= 0
+            nxt = np.where(has_next, after, 0)
+            old = dist[a, b] + np.where(has_next, dist[t[js], nxt], 0.0)
+            new = dist[a, t[js]] + np.where(has_next, dist[b, nxt], 0.0)
+            gain = old - new
+            k = int(np.argmax(gain))
+            if gain[k] > 1e-9:
+                j = int(js[k])
+                t[i:j + 1] = t[i:j + 1][::-1].copy()
+                improved = True
+    return [int(v) for v in t]
+
+
+def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.ndarray, start: Point,
+                budget_s: float = 0.05) -> tuple[list[Point], set[Cell]]:
+    """A route from `start` through one reachable point of every `wanted` coverage cell (spec-shaped
+    bool), in a short order, and the cells it is planned to visit.
+
+    The graph: one node per coverage cell holding reachable plan cells (`reach`), placed at the
+    reachable point nearest the cell's centre (near a wall: in the reachable strip, not at the
+    centre); edges between 8-neighbouring cells whose points see each other on the plan grid. The
+    order over the wanted cells is `cover_order` on their graph distances; between two of them the
+    route follows the graph's shortest path (through cells that have their scans, at speed).
+    Wanted cells the graph does not connect to the robot are left for a later plan.
+    """
+    nodes = cell_targets(PlanGrid(grid.x0, grid.y0, grid.res, reach), spec, coverage_cells(grid, spec, reach))
+    if not nodes:
+        return [start], set()
+    keys = list(nodes)
+    index = {c: i for i, c in enumerate(keys)}
+    pts = [nodes[c] for c in keys]
+    here = math.floor((start[0] - spec.x0) / spec.cell), math.floor((start[1] - spec.y0) / spec.cell)
+    # node n = the robot's position, joined to its own cell's point and the neighbours it sees
+    n = len(keys)
+    rows: list[int] = []
+    cols: list[int] = []
+    weights: list[float] = []
+    for c, i in index.items():
+        for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            j = index.get((c[0] + dx, c[1] + dy))
+            if j is not None and grid.line_free(pts[i], pts[j]):
+                rows.append(i)
+                cols.append(j)
+                weights.append(max(1e-6, math.dist(pts[i], pts[j])))
+    for dx, dy in itertools.product((-1, 0, 1), repeat=2):
+        j = index.get((here[0] + dx, here[1] + dy))
+        if j is not None and grid.line_free(start, pts[j]):
+            rows.append(n)
+            cols.append(j)
+            weights.append(max(1e-6, math.dist(start, pts[j])))
+    graph = coo_matrix((weights, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    goals = [index[c] for c in keys if wanted[c[1], c[0]]]
+    if not goals:
+        return [start], set()
+    sources = [n, *goals]
+    dist, pred = dijkstra(graph, directed=False, indices=sources, return_predecessors=True)
+    sub = dist[:, sources]
+    ok = np.isfinite(sub[0])
+    ok[0] = True
+    keep = np.flatnonzero(ok)
+    if len(keep) <= 1:
+        return [start], set()
+    order = cover_order(sub[np.ix_(keep, keep)], budget_s)
+    seq = [int(keep[k]) for k in order]  # indices into `sources`
+    route = [start]
+    for a, b in itertools.pairwise(seq):
+        hops = []
+        v = sources[b]
+        while v != sources[a] and v >= 0:
+            hops.append(v)
+            v = int(pred[a, v])
+        leg = [pts[sources[a]] if sources[a] < n else start, *(pts[h] for h in reversed(hops))]
+        route.extend(shortcut(grid, leg)[1:])  # the transit between two wanted cells: straightened
+    visited = {keys[sources[k]] for k in seq[1:]}
+    return dedupe(route), visited
+
+
 def dedupe(pts: Sequence[Point]) -> list[Point]:
     """Drop repeated points and merge collinear runs (a lane becomes one segment)."""
     out: list[Point] = []
@@ -441,7 +548,7 @@ def dedupe(pts: Sequence[Point]) -> list[Point]:
 
 
 __all__ = [
-    "MapView", "PlanGrid", "astar", "cell_targets", "coverage_cells",
+    "MapView", "PlanGrid", "astar", "cell_targets", "cover_order", "cover_route", "coverage_cells",
     "dedupe", "dilate", "disk_offsets", "frontier_clusters", "frontier_goal", "frontier_mask", "open_mask",
     "path_length",
     "plan_map", "reachable_mask", "shortcut", "sweep_route",

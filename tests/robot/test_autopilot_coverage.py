@@ -78,9 +78,11 @@ def test_lidar_guard_never_drives_into_what_it_sees(world) -> None:
     scan = [None]
     pilot = Autopilot(Sensing(pose=lambda: world.start_pose, scan=lambda: scan[0]), config)
     assert pilot._guard(0.2, 0.0) == (0.2, 0.0)  # no scan yet
-    scan[0] = _wall_scan(0.15, 0.0)  # something 0.19 m ahead of base_link: inside radius + 5 cm
+    scan[0] = _wall_scan(0.14, 0.0)  # something 0.18 m ahead of base_link: inside radius + AVOID_M
     vx, vy = pilot._guard(0.2, 0.05)
     assert vx == pytest.approx(0.0, abs=1e-6) and vy == pytest.approx(0.05)  # slide along, not into
+    scan[0] = _wall_scan(0.16, 0.0)  # 0.2035 m ahead of base_link: beyond radius + AVOID_M, no effect
+    assert pilot._guard(0.2, 0.05) == (0.2, 0.05)
     assert pilot._guard(-0.2, 0.0) == (-0.2, 0.0)  # backing away is fine
     scan[0] = _wall_scan(0.15, 2.0)  # left and a little behind base_link: forward is untouched
     assert pilot._guard(0.2, 0.0) == pytest.approx((0.2, 0.0))
@@ -95,8 +97,10 @@ def test_short_cold_start_survey_explores_and_does_not_collide(tmp_path: Path) -
     r = headless_survey(config, 30.0, tmp_path / "bag")
     assert r.collisions == 0 and r.estop is False
     assert r.distance_m > 2.0
-    # 30 scans over 233 cells: at 3 per cell the best is 10 cells full; measured 16 sampled, 4 full
-    assert r.coverage_pct >= 5 and r.quality["cells_at_target"] >= 2
+    # 30 scans over 233 cells: at 3 per cell the best is 10 cells full; measured 10 sampled, 8 full
+    # (the speed set from what is left of the cell when a scan comes in; cell / missing, which sped
+    # up after each scan, gave 16 sampled, 4 full)
+    assert r.coverage_pct >= 3 and r.quality["cells_at_target"] >= 6
     assert r.drift_max_m < 0.3
 
 

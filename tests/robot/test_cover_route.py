@@ -1,0 +1,110 @@
+"""The cover route (robot/exploration.py): a short order over the cells still short of scans,
+near-wall cells reached in their reachable strip, cells that have their scans not re-driven."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from pipeline.grid import GridSpec
+from robot.exploration import cover_order, cover_route, path_length, plan_map, reachable_mask
+
+CLEAR = 0.17  # the autopilot's clearance (robot radius)
+
+
+def tour_length(dist: np.ndarray, order: list[int]) -> float:
+    return float(sum(dist[a, b] for a, b in itertools.pairwise(order)))
+
+
+def test_cover_order_finds_the_straight_walk_along_a_line() -> None:
+    """Points on a line, shuffled: the best open tour from node 0 (at one end) is the sorted walk;
+    nearest neighbour alone goes wrong when the start sits between two groups, 2-opt repairs it."""
+    xs = np.array([0.0, 0.9, 0.3, 2.0, 0.6, 1.2, 1.5, 2.4])
+    dist = np.abs(xs[:, None] - xs[None, :])
+    order = cover_order(dist)
+    assert order[0] == 0 and sorted(order) == list(range(len(xs)))
+    assert tour_length(dist, order) == 2.4  # the span: every point once, no back-tracking
+    # start in the middle, a near group to the left and a far, long one to the right: nearest
+    # neighbour walks left first (2 × 0.5 wasted); the optimum goes left then right once
+    xs = np.array([1.0, 0.6, 0.5, 1.45, 1.8, 2.1, 2.4, 2.7])
+    dist = np.abs(xs[:, None] - xs[None, :])
+    best = min(tour_length(dist, [0, *p]) for p in itertools.permutations(range(1, len(xs))))
+    assert math.isclose(tour_length(dist, cover_order(dist)), best, abs_tol=1e-9)
+
+
+def test_cover_order_improves_a_random_tour_to_within_a_tenth_of_the_best() -> None:
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 3, size=(9, 2))
+    dist = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    best = min(tour_length(dist, [0, *p]) for p in itertools.permutations(range(1, 9)))
+    got = tour_length(dist, cover_order(dist, budget_s=1.0))
+    assert best <= got <= 1.1 * best
+
+
+def _room(width_m: float, height_m: float, cell: float = 0.05) -> tuple[GridSpec, np.ndarray]:
+    """A free room with a one-cell wall all round (0.1 free, 0.9 wall), origin at its outer corner."""
+    nx, ny = round(width_m / cell) + 2, round(height_m / cell) + 2
+    prob = np.full((ny, nx), 0.1)
+    prob[0, :] = prob[-1, :] = prob[:, 0] = prob[:, -1] = 0.9
+    return GridSpec(0.0, 0.0, cell, nx, ny), prob
+
+
+def test_cover_route_visits_every_short_cell_near_walls_too_with_the_clearance_kept() -> None:
+    """A 2.0 × 1.0 m room, coverage cells of 0.33 m: the outer cells hold only a strip the robot's
+    centre can use (≥ 0.195 m from the wall cells' centres); the route reaches each cell's strip,
+    every cell is planned, and the route keeps the clearance everywhere."""
+    spec, prob = _room(2.0, 1.0)
+    view = plan_map(spec, prob, CLEAR)
+    start = (1.0, 0.5)
+    reach = reachable_mask(view.grid, start)
+    cov = GridSpec(0.05, 0.05, 0.33, 6, 3)  # 1.98 × 0.99 m of the room's floor
+    wanted = np.ones(cov.shape, bool)
+    route, visited = cover_route(view.grid, cov, reach, wanted, start)
+    assert visited == {(ix, iy) for ix in range(6) for iy in range(3)}
+    pts = np.array([(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
+                    for a, b in itertools.pairwise(route) for t in np.linspace(0, 1, 20)])
+    # the route runs through every cell (near the wall in its reachable strip, off-centre)
+    on = {(math.floor((x - cov.x0) / cov.cell), math.floor((y - cov.y0) / cov.cell)) for x, y in pts}
+    assert visited <= on
+    assert all(view.grid.line_free(a, b) for a, b in itertools.pairwise(route))
+    occ = np.argwhere(prob > 0.5)
+    occ_xy = np.stack([spec.x0 + (occ[:, 1] + 0.5) * spec.cell, spec.y0 + (occ[:, 0] + 0.5) * spec.cell], 1)
+    d = np.hypot(pts[:, None, 0] - occ_xy[None, :, 0], pts[:, None, 1] - occ_xy[None, :, 1]).min(axis=1)
+    assert d.min() >= CLEAR - 0.21 * spec.cell - 1e-9
+    # 18 cells on a 6 × 3 grid: a snake needs 17 steps of about a cell; the order found is that
+    # short (no cell visited twice over a long way)
+    assert path_length(route) <= 18 * cov.cell
+
+
+def test_cells_that_have_their_scans_are_not_targeted_and_only_crossed_on_the_way() -> None:
+    """Two short cells at opposite ends of the room: the route goes to one and on to the other along
+    the shortest way (straight, through the finished middle), not a sweep of the whole room."""
+    spec, prob = _room(2.0, 1.0)
+    view = plan_map(spec, prob, CLEAR)
+    start = (1.0, 0.55)
+    reach = reachable_mask(view.grid, start)
+    cov = GridSpec(0.05, 0.05, 0.33, 6, 3)
+    wanted = np.zeros(cov.shape, bool)
+    wanted[1, 0] = wanted[1, 5] = True  # the middle row's two end cells
+    route, visited = cover_route(view.grid, cov, reach, wanted, start)
+    assert visited == {(0, 1), (5, 1)}
+    # straight to the nearer end cell's point, then straight across to the other's: two legs
+    assert len(route) == 3 and route[0] == start
+    assert cov.index(np.array([route[1][0]]), np.array([route[1][1]]))[0][0] == 0  # the west cell first
+    assert cov.index(np.array([route[2][0]]), np.array([route[2][1]]))[0][0] == 5
+    assert path_length(route) == math.dist(start, route[1]) + math.dist(route[1], route[2]) < 2.5
+
+
+def test_a_short_cell_not_connected_to_the_robot_is_left_out() -> None:
+    spec, prob = _room(2.0, 1.0)
+    prob[:, 22] = 0.9  # a wall at x ≈ 1.1 m, floor to ceiling
+    view = plan_map(spec, prob, CLEAR)
+    start = (0.5, 0.5)
+    reach = reachable_mask(view.grid, start)
+    cov = GridSpec(0.05, 0.05, 0.33, 6, 3)
+    wanted = np.zeros(cov.shape, bool)
+    wanted[1, 0] = wanted[1, 5] = True
+    route, visited = cover_route(view.grid, cov, reach, wanted, start)
+    assert visited == {(0, 1)} and all(x < 1.1 for x, _ in route)

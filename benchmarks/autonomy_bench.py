@@ -11,19 +11,21 @@ is then the moved one.
 The benchmark (not the autopilot) then reads the true map and computes the best offline plan at
 the same speed and dwell: 95 % × cells × 3 scans × the scan period (a cell crossed at the speed
 that gives it its three scans, or stood in for them: the least any plan can spend, since one
-scan counts for one cell) plus the transit of a boustrophedon over the true reachable cells
-(robot/exploration.py's sweep on the world's exact free space): its length beyond one cell per
-cell, at `survey.survey_speed` (the governor caps speed at ½ cell per scan dwell, ≈ 0.45 m/s in
+scan counts for one cell) plus the transit of the shorter of two routes through every true
+reachable cell on the world's exact free space (robot/exploration.py's boustrophedon
+`sweep_route`, and `cover_route`'s 2-opt tour given 2 s): its length beyond one cell per cell, at
+`survey.survey_speed` (the governor caps speed at ½ cell per scan dwell, ≈ 0.45 m/s in
 the simulator, above the 0.2 m/s survey speed, so the two plans drive at the same speed).
 Target: autopilot / offline ≤ 1.3, collisions 0.
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 .venv/bin/python -m benchmarks.autonomy_bench \\
-        [--factor 1.35 | --duration S] [--worlds office ...] [--dynamic]
+        [--factor 1.35 | --duration S] [--worlds office ...] [--dynamic] [--area hall=5,0,9,3.2]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import tempfile
 import time
@@ -36,7 +38,7 @@ from pipeline.errors import InputError
 from pipeline.grid import GridSpec
 from robot.autopilot import ROBOT_RADIUS_M
 from robot.config import Config, replace_section
-from robot.exploration import cell_targets, path_length, sweep_route
+from robot.exploration import cell_targets, cover_route, path_length, reachable_mask, sweep_route
 from robot.factory import reachable_cell_mask
 from robot.gridsurvey import build_plan_grid
 from robot.runner import headless_survey
@@ -70,9 +72,12 @@ def offline_plan_s(world: Any, config: Config) -> tuple[float, int, float]:
     grid = build_plan_grid(world, ROBOT_RADIUS_M)
     sx, sy = world.start_pose.x, world.start_pose.y
     start = grid.nearest_free(sx, sy) or (sx, sy)
-    route = sweep_route(grid, spec, cell_targets(grid, spec, reach), start)
+    targets = cell_targets(grid, spec, reach)
+    length = path_length(sweep_route(grid, spec, targets, start))
+    tour, cells = cover_route(grid, spec, reachable_mask(grid, start), reach, start, budget_s=2.0)
+    if len(cells) >= len(targets):  # the tour counts only when it visits as many cells
+        length = min(length, path_length(tour))
     n = int(reach.sum())
-    length = path_length(route)
     period = config.wifi.period_s if config.wifi.period_s > 0 else 1.0
     dwell = TARGET_SHARE * n * config.survey.samples_per_cell * period
     transit = max(0.0, length - n * cell) / config.survey.survey_speed
@@ -83,6 +88,16 @@ def dynamic_variant(world: Any, config: Config, shift_m: float, seed: int) -> tu
     """The world with its furniture moved (`shift_m`, `seed`) and a config whose people walk."""
     moved = rearrange(world, Rearrangement(shift_m, seed=seed))
     return moved, replace_section(config, "sim", people=True, furniture_shift_m=shift_m, furniture_seed=seed)
+
+
+def parse_area(text: str) -> tuple[str, tuple[tuple[float, float], ...]]:
+    """"name=x0,y0,x1,y1" → (name, the rectangle as a polygon)."""
+    name, _, box = text.partition("=")
+    try:
+        x0, y0, x1, y1 = (float(v) for v in box.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--area {text!r}: give NAME=X0,Y0,X1,Y1 in metres") from None
+    return name, ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
 
 
 def run_world(name: str, world: Any, config: Config, duration: float | None, factor: float) -> dict[str, Any]:
@@ -125,12 +140,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dynamic", action="store_true", help="people walk and the furniture is moved")
     ap.add_argument("--shift", type=float, default=0.3, help="--dynamic: furniture moved up to this far (m)")
     ap.add_argument("--furniture-seed", type=int, default=2, help="--dynamic: which rearrangement")
+    ap.add_argument("--area", type=parse_area, action="append", default=[],
+                    help="NAME=X0,Y0,X1,Y1: the operator's area in that world (default: its survey area)")
     args = ap.parse_args(argv)
     config = replace_section(Config(), "lidar", pose_estimator=args.pose)
     config = replace_section(config, "sim", seed=args.seed)
     worlds = find_worlds()
     names = args.worlds or list(worlds)
-    unknown = sorted(set(names) - set(worlds))
+    areas = dict(args.area)
+    unknown = sorted((set(names) | set(areas)) - set(worlds))
     if unknown:
         ap.error(f"unknown world(s) {', '.join(unknown)}; known: {', '.join(worlds)}")
     variant = f"people + furniture moved ≤ {args.shift:g} m (seed {args.furniture_seed})" \
@@ -143,10 +161,14 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|")
     for name in names:
         world, cfg = worlds[name], config
+        if name in areas:  # the area the operator set: the survey area the session counts cells in
+            world = dataclasses.replace(world, survey_area=areas[name])
         if args.dynamic:
             world, cfg = dynamic_variant(world, config, args.shift, args.furniture_seed)
         row = run_world(name, world, cfg, args.duration, args.factor)
-        row["label"] = f"{name}{' (dynamic)' if args.dynamic else ''}"
+        box = areas.get(name)
+        where = "" if box is None else " [{:g}, {:g}]–[{:g}, {:g}]".format(*box[0], *box[2])
+        row["label"] = f"{name}{where}{' (dynamic)' if args.dynamic else ''}"
         print(format_row(row), flush=True)
     return 0
 

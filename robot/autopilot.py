@@ -65,15 +65,17 @@ NS_PER_S = 1_000_000_000
 ROBOT_RADIUS_M = 0.17  # X3 chassis half-diagonal (≈ 0.30 × 0.23 m body), for inflation
 SAFETY_MARGIN_M = 0.0  # plan_map's half cell is the margin: a wall's cells need the robot within 0.33 m
 LOOKAHEAD_M = 0.30
+CORNER_M = 0.08  # this near a route's corner, the follower takes the next leg
 MAX_TURN_RATE = 1.5  # rad/s while following (the teleop cap)
 MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration accurate)
 HEADING_GAIN = 3.0
 REVERSE_SWITCH_RAD = math.radians(110)  # heading error that flips forward ↔ reverse driving
-AVOID_M = 0.02  # lidar guard: clearance beyond the robot radius (a wall row's cells need the robot close)
+AVOID_M = 0.05  # lidar guard: clearance kept beyond the robot radius
 LASER_X_M = 0.0435  # base_link → laser (URDF)
 ARRIVE_WAIT_S = 2.0  # at a standpoint, the frontier has this long to disappear
 STUCK_S = 6.0  # no progress along the route for this long → give up its goal
 REPLAN_S = 1.0  # map refresh and replanning period (simulated / robot time)
+COUNTS_S = 0.1  # re-read the scans per cell this often (a copy of a small array)
 OWN_MAP_MAX_RANGE_M = 8.0  # farther returns add little to a room's map and cost the most
 OWN_MAP_S = 0.5  # odometry only: insert a lidar scan into the autopilot's own map this often
 BOUNDS_MARGIN_M = 0.5  # the planning window: the bounds' box plus this
@@ -226,13 +228,18 @@ class PurePursuit:
         self.seg = i
         seg_len = self._cum[i + 1] - self._cum[i]
         self.s_done = max(self.s_done, float(self._cum[i] + t * seg_len))
+        if i + 2 < len(self.route) and self._cum[i + 1] - self.s_done <= CORNER_M:
+            # At the corner: on to the next leg, as the lookahead goes. Where the route turns back
+            # on itself (a dead-end cell visited and left) the robot is as near the leg it came
+            # along as the one it leaves on, and the projection would keep it on the first.
+            self.seg = i + 1
         if self.finished:
             return None
         # Do not cut corners (the inflation margin is all that protects the furniture): the
         # lookahead stays on the current segment until the robot is nearly at its end.
         s_target = self.s_done + self.lookahead
-        corner = float(self._cum[i + 1])
-        if corner - self.s_done > 0.08:
+        corner = float(self._cum[self.seg + 1])
+        if corner - self.s_done > CORNER_M:
             s_target = min(s_target, corner)
         s_target = min(s_target, self.length)
         j = bisect.bisect_right(self._cum, s_target) - 1
@@ -343,6 +350,7 @@ class Autopilot:
         self._scan_clock: tuple[int, float] | None = None  # (first ns, first total) of the counts
         self._scan_period_s = config.wifi.period_s if config.wifi.period_s > 0 else 1.0
         self._counts: tuple[GridSpec, np.ndarray] | None = None
+        self._next_counts_ns = 0
         self._arrived: tuple[Point, int] | None = None  # explore: (standpoint, when reached)
         self._dwell: tuple[Cell, int] | None = None  # cover: (cell stood in, until when)
         self._cell_speed: tuple[tuple[int, int, int, int], float] | None = None  # (cell, missing, plan) → m/s
@@ -399,6 +407,7 @@ class Autopilot:
     def _read_counts(self, now_ns: int) -> None:
         if self.sensing.counts is None:
             return
+        self._next_counts_ns = now_ns + int(COUNTS_S * NS_PER_S)
         self._counts = self.sensing.counts()
         total = float(self._counts[1].sum())
         if self._scan_clock is None:
@@ -470,7 +479,8 @@ class Autopilot:
             return  # keep driving the current pass
         spec = self._counts[0] if self._counts is not None else None
         assert spec is not None
-        if self._dwell_here(now_ns, pose, spec, want):
+        ended = plan is not None and plan.phase == "cover" and plan.follower.finished
+        if self._dwell_here(now_ns, pose, spec, want, ended):
             return
         route, cells = cover_route(grid, spec, self.reach, want, start)
         if len(route) < 2:  # no wanted cell connects to the robot on the cell graph
@@ -481,15 +491,17 @@ class Autopilot:
         self.passes += 1
         self._start_route(now_ns, pose, "cover", route, cells=cells)
 
-    def _dwell_here(self, now_ns: int, pose: Pose2D, spec: GridSpec, want: np.ndarray) -> bool:
-        """At the end of a route, in a cell still short of scans: stand still for its missing scans
-        (once per visit, at most missing × period + DWELL_SLACK_S) rather than plan a route back."""
+    def _dwell_here(self, now_ns: int, pose: Pose2D, spec: GridSpec, want: np.ndarray, ended: bool) -> bool:
+        """At the end of a cover route (`ended`), in a cell still short of scans: stand still for
+        its missing scans (at most missing × period + DWELL_SLACK_S) rather than plan a route back."""
         ix, iy, inside = spec.index(np.array([pose.x]), np.array([pose.y]))
         if not inside[0] or not want[iy[0], ix[0]]:
             self._dwell = None
             return False
         cell = (int(ix[0]), int(iy[0]))
         if self._dwell is None or self._dwell[0] != cell:
+            if not ended:
+                return False
             assert self._counts is not None
             missing = self.target_scans - int(self._counts[1][cell[1], cell[0]])
             self._dwell = (cell, now_ns + int((missing * self._scan_period_s + DWELL_SLACK_S) * NS_PER_S))
@@ -611,6 +623,8 @@ class Autopilot:
         if due or (plan is not None and plan.follower.finished):
             self._next_replan_ns = now_ns + int(REPLAN_S * NS_PER_S)
             self._replan(now_ns, pose)
+        elif self._counts is not None and now_ns >= self._next_counts_ns:
+            self._read_counts(now_ns)  # between replans too: the lane speed follows each scan
         plan = self._plan
         target = None if plan is None else plan.follower.target(pose.x, pose.y)
         if plan is None or target is None:

@@ -36,6 +36,12 @@ Point = tuple[float, float]
 Cell = tuple[int, int]  # (ix, iy)
 UNKNOWN_BAND = 0.01  # |p − 0.5| below this: never observed (or exactly as often free as hit)
 OCCUPIED_P = 0.8  # ≈ two hits net (log-odds 0.9 each)
+# A diagonal step between coverage cells crosses two cells' corners for a few centimetres each (a
+# scan or two lost to them): the cover route takes one only where the two straight steps round the
+# corner are blocked.
+DIAGONAL_PENALTY = 1.5
+DETOUR_CELLS = 3.0  # two neighbouring cells' points that do not see each other: joined by A* up to this
+_CELL_STEPS = ((1, 0, 1.0), (0, 1, 1.0), (1, 1, DIAGONAL_PENALTY), (1, -1, DIAGONAL_PENALTY))
 FRONTIER_MIN_CELLS = 7  # a frontier narrower than the robot (0.35 m on the 5 cm map) leads nowhere
 _SQRT2 = math.sqrt(2.0)
 _STEPS = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
@@ -473,7 +479,8 @@ def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.nd
 
     The graph: one node per coverage cell holding reachable plan cells (`reach`), placed at the
     reachable point nearest the cell's centre (near a wall: in the reachable strip, not at the
-    centre); edges between 8-neighbouring cells whose points see each other on the plan grid. The
+    centre); edges between 4-neighbouring cells whose points see each other on the plan grid (and
+    diagonal ones at `DIAGONAL_PENALTY` × their length: a lane crosses each cell edge to edge). The
     order over the wanted cells is `cover_order` on their graph distances; between two of them the
     route follows the graph's shortest path (through cells that have their scans, at speed).
     Wanted cells the graph does not connect to the robot are left for a later plan.
@@ -490,13 +497,27 @@ def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.nd
     rows: list[int] = []
     cols: list[int] = []
     weights: list[float] = []
+    detours: dict[tuple[int, int], list[Point]] = {}  # (i, j) → the A* waypoints between them
+    rgrid = PlanGrid(grid.x0, grid.y0, grid.res, reach)
     for c, i in index.items():
-        for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        for dx, dy, penalty in _CELL_STEPS:
             j = index.get((c[0] + dx, c[1] + dy))
-            if j is not None and grid.line_free(pts[i], pts[j]):
-                rows.append(i)
-                cols.append(j)
-                weights.append(max(1e-6, math.dist(pts[i], pts[j])))
+            if j is None:
+                continue
+            if grid.line_free(pts[i], pts[j]):
+                length = math.dist(pts[i], pts[j])
+            elif penalty == 1.0:  # neighbours round a corner of furniture: a short detour will do
+                path = astar(rgrid, pts[i], pts[j])
+                if path is None or path_length(path) > DETOUR_CELLS * spec.cell:
+                    continue
+                length = path_length(path)
+                detours[(i, j)] = path[1:-1]
+                detours[(j, i)] = path[-2:0:-1]
+            else:
+                continue
+            rows.append(i)
+            cols.append(j)
+            weights.append(max(1e-6, penalty * length))
     for dx, dy in itertools.product((-1, 0, 1), repeat=2):
         j = index.get((here[0] + dx, here[1] + dy))
         if j is not None and grid.line_free(start, pts[j]):
@@ -517,14 +538,19 @@ def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.nd
         return [start], set()
     order = cover_order(sub[np.ix_(keep, keep)], budget_s)
     seq = [int(keep[k]) for k in order]  # indices into `sources`
+    def point(v: int) -> Point:
+        return pts[v] if v < n else start
+
     route = [start]
     for a, b in itertools.pairwise(seq):
-        hops = []
-        v = sources[b]
-        while v != sources[a] and v >= 0:
-            hops.append(v)
-            v = int(pred[a, v])
-        leg = [pts[sources[a]] if sources[a] < n else start, *(pts[h] for h in reversed(hops))]
+        hops = [sources[b]]
+        while hops[-1] != sources[a] and hops[-1] >= 0:
+            hops.append(int(pred[a, hops[-1]]))
+        hops.reverse()
+        leg = [point(hops[0])]
+        for u, v in itertools.pairwise(hops):
+            leg.extend(detours.get((u, v), ()))
+            leg.append(point(v))
         route.extend(shortcut(grid, leg)[1:])  # the transit between two wanted cells: straightened
     visited = {keys[sources[k]] for k in seq[1:]}
     return dedupe(route), visited

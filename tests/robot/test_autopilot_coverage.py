@@ -81,7 +81,7 @@ def test_lidar_guard_never_drives_into_what_it_sees(world) -> None:
     scan[0] = _wall_scan(0.14, 0.0)  # something 0.18 m ahead of base_link: inside radius + AVOID_M
     vx, vy = pilot._guard(0.2, 0.05)
     assert vx == pytest.approx(0.0, abs=1e-6) and vy == pytest.approx(0.05)  # slide along, not into
-    scan[0] = _wall_scan(0.16, 0.0)  # 0.2035 m ahead of base_link: beyond radius + AVOID_M, no effect
+    scan[0] = _wall_scan(0.19, 0.0)  # 0.2335 m ahead of base_link: beyond radius + AVOID_M, no effect
     assert pilot._guard(0.2, 0.05) == (0.2, 0.05)
     assert pilot._guard(-0.2, 0.0) == (-0.2, 0.0)  # backing away is fine
     scan[0] = _wall_scan(0.15, 2.0)  # left and a little behind base_link: forward is untouched

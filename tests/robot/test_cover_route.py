@@ -7,6 +7,7 @@ import itertools
 import math
 
 import numpy as np
+import pytest
 
 from pipeline.grid import GridSpec
 from robot.exploration import cover_order, cover_route, path_length, plan_map, reachable_mask
@@ -108,3 +109,35 @@ def test_a_short_cell_not_connected_to_the_robot_is_left_out() -> None:
     wanted[1, 0] = wanted[1, 5] = True
     route, visited = cover_route(view.grid, cov, reach, wanted, start)
     assert visited == {(0, 1)} and all(x < 1.1 for x, _ in route)
+
+
+def test_the_speed_in_a_short_cell_gives_it_its_missing_scans_and_stays_as_scans_come() -> None:
+    """Along a lane through 0.33 m cells at 1 scan/s: entering a cell that misses 3 scans the
+    speed is what is left of it / 3 s; after a scan there (2 missing, ⅓ of the way in) it stays
+    the same (cell / missing would jump to 0.165 m/s and leave the cell a scan short); a cell
+    that has its scans is crossed at the survey speed."""
+    from robot.autopilot import Autopilot, PurePursuit, Sensing, _Plan
+    from robot.config import Config
+    from robot.devices import Pose2D
+
+    cov = GridSpec(0.0, 0.0, 0.33, 6, 1)
+    counts = np.zeros(cov.shape)
+    counts[0, 3] = 3
+    pose = [Pose2D(0.0, 0.165, 0.0)]
+    pilot = Autopilot(Sensing(pose=lambda: pose[0]), Config())
+    pilot._counts = (cov, counts)
+    lane = PurePursuit([(0.0, 0.165), (1.98, 0.165)])
+    pilot._plan = _Plan("cover", lane)
+    lane.target(0.0, 0.165)
+    assert pilot._speed_here(pose[0]) == pytest.approx(0.33 / 3, abs=0.021 / 3)
+    pose[0] = Pose2D(0.11, 0.165, 0.0)
+    lane.target(0.11, 0.165)
+    counts[0, 0] = 1
+    assert pilot._speed_here(pose[0]) == pytest.approx(0.22 / 2, abs=0.021 / 2)
+    pose[0] = Pose2D(1.05, 0.165, 0.0)  # in cell 3, which has its 3 scans
+    lane.target(1.05, 0.165)
+    assert pilot._speed_here(pose[0]) == Config().survey.survey_speed
+    # at the lane's end, half a cell from the route's last point: that half in 3 s
+    pose[0] = Pose2D(1.815, 0.165, 0.0)
+    lane.target(1.815, 0.165)
+    assert pilot._speed_here(pose[0]) == pytest.approx(0.165 / 3, abs=0.021 / 3)

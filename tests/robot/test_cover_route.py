@@ -141,3 +141,71 @@ def test_the_speed_in_a_short_cell_gives_it_its_missing_scans_and_stays_as_scans
     pose[0] = Pose2D(1.815, 0.165, 0.0)
     lane.target(1.815, 0.165)
     assert pilot._speed_here(pose[0]) == pytest.approx(0.165 / 3, abs=0.021 / 3)
+
+
+def test_the_follower_turns_back_at_a_dead_end_instead_of_stalling_there() -> None:
+    """A route that goes into a dead-end cell and comes back along the same line: at the tip the
+    robot is as near the leg it came along as the one it leaves on; the follower must take the
+    second (before, the projection stayed on the first and the robot stood at the tip)."""
+    from robot.autopilot import PurePursuit
+
+    f = PurePursuit([(0.0, 0.0), (1.0, 0.0), (0.3, 0.0), (0.3, 0.5)])
+    x, y = 0.0, 0.0
+    for _ in range(400):  # an ideal holonomic robot moving 2 cm per step toward the lookahead point
+        target = f.target(x, y)
+        if target is None:
+            break
+        d = math.dist((x, y), target)
+        step = min(0.02, d)
+        x, y = x + (target[0] - x) / d * step, y + (target[1] - y) / d * step
+    assert f.finished and math.dist((x, y), (0.3, 0.5)) < 0.1
+    assert f.length == pytest.approx(2.2)
+
+
+def _planner_only_survey(world, duration_s: float) -> tuple[float | None, float]:
+    """The autopilot on the world's true map (a saved map), ideal kinematics, a scan every second
+    counted at the pose of its middle: (time until 95 % of the reachable cells had 3, share at the end)."""
+    from robot.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
+    from robot.config import Config
+    from robot.devices import Pose2D
+    from robot.factory import reachable_cell_mask
+
+    config = Config()
+    spec5, occ = world.occupancy(0.05)
+    poly = np.asarray(world.survey_area, float)
+    spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=config.survey.cell_size_m)
+    truth = reachable_cell_mask(world, spec, ROBOT_RADIUS_M)
+    counts = np.zeros(spec.shape)
+    pose = [world.start_pose]
+    pilot = Autopilot(Sensing(pose=lambda: pose[0], counts=lambda: (spec, counts.copy())), config,
+                      bounds=world.survey_area, site_map=(spec5, np.where(occ, 0.95, 0.05)))
+    caps, dt = config.teleop, 0.05
+    for k in range(int(duration_s / dt)):
+        state, _ = pilot.poll(int(k * dt * 1e9))
+        vx, vy, wz = state.x * caps.max_vx, state.y * caps.max_vy, state.yaw * caps.max_wz
+        p = pose[0]
+        c, s = math.cos(p.yaw), math.sin(p.yaw)
+        pose[0] = Pose2D(p.x + (c * vx - s * vy) * dt, p.y + (s * vx + c * vy) * dt, p.yaw + wz * dt)
+        if k % 20 == 10:
+            ix, iy, inside = spec.index(np.array([pose[0].x]), np.array([pose[0].y]))
+            if inside[0]:
+                counts[iy[0], ix[0]] += 1
+            if ((counts >= 3) & truth).sum() >= 0.95 * truth.sum():
+                return k * dt, 0.95
+    return None, float(((counts >= 3) & truth).sum() / truth.sum())
+
+
+@pytest.mark.slow
+def test_planner_only_office_survey_covers_most_cells_in_the_offline_plans_time() -> None:
+    """The office (233 cells, offline plan ≈ 680 s): in 1.3 × that, ideal kinematics on the true
+    map, ≥ 85 % of the reachable cells have 3 scans (measured 2026-12-18: 88.0 % at 1.3 ×,
+    92.7 % at 1.6 ×; the greedy boustrophedon with cell / missing speeds: 88.8 % at 1.6 ×). What
+    is left: cells whose reachable strip the plan grid does not hold (see docs/autonomy.md)."""
+    from benchmarks.autonomy_bench import offline_plan_s
+    from robot.config import Config
+    from robot.sim import default_world
+
+    world = default_world()
+    best = offline_plan_s(world, Config())[0]
+    _t, share = _planner_only_survey(world, 1.3 * best)
+    assert share >= 0.85

@@ -115,6 +115,7 @@ def run_world(name: str, world: Any, config: Config, duration: float | None, fac
         "median": q["scans_per_cell_median"], "cv": q["scans_per_cell_cv"], "collisions": r.collisions,
         "by_kind": r.collisions_by_kind, "sim_s": sim_s, "cpu_s": cpu, "route_m": length,
         "drops": sum("dropped" in e for e in r.events),
+        "stops": [e.split(":", 2)[2] for e in r.events if e.startswith("warning:safety:")],
     }
 
 
@@ -170,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         where = "" if box is None else " [{:g}, {:g}]–[{:g}, {:g}]".format(*box[0], *box[2])
         row["label"] = f"{name}{where}{' (dynamic)' if args.dynamic else ''}"
         print(format_row(row), flush=True)
+        for stop in row["stops"]:  # a supervisor stop latches until the operator resumes
+            print(f"  {name}: {stop}", flush=True)
     return 0
 
 

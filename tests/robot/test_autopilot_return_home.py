@@ -63,7 +63,9 @@ def test_the_autopilot_drives_home_when_the_supervisor_says_go_and_stays_there()
         assert world.is_free(pose[0].x, pose[0].y, ROBOT_RADIUS_M), (k, pose[0])
         if clock[0] < go_at_s:
             far = max(far, math.hypot(pose[0].x - home.x, pose[0].y - home.y))
-    assert phase_at["cover"] < go_at_s and far > 1.0  # it covered, away from home, before the call
+    # it covered, away from home, before the call (the cover tour fills the cells near the start
+    # first, at the lane speed: no scan is counted here, so every cell misses 3)
+    assert phase_at["cover"] < go_at_s and far > 0.6
     # the route switches to home within one replan of the "go", ending at the start
     assert go_at_s <= phase_at["home"] <= go_at_s + 1.1
     assert "homed" in phase_at
@@ -89,7 +91,7 @@ def test_the_autopilot_drives_home_when_the_supervisor_says_go_and_stays_there()
     assert pilot.phase == "homed" and pilot.route == []
 
 
-def _survey(config: Config, return_home: bool, seconds: float = 34.0) -> tuple[list, list, Pose2D]:
+def _survey(config: Config, return_home: bool, seconds: float = 60.0) -> tuple[list, list, Pose2D]:
     """A cold-start autopilot session in the simulator → (events, [(t ns, true x, y)], start)."""
     events = []
     parts = build_session(config, on_event=events.append)

@@ -71,6 +71,7 @@ MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration ac
 HEADING_GAIN = 3.0
 REVERSE_SWITCH_RAD = math.radians(110)  # heading error that flips forward ↔ reverse driving
 AVOID_M = 0.05  # lidar guard: clearance kept beyond the robot radius
+GUARD_STOP_SHARE = 0.5  # the guard leaves less of the speed than this: stand instead of sliding
 LASER_X_M = 0.0435  # base_link → laser (URDF)
 ARRIVE_WAIT_S = 2.0  # at a standpoint, the frontier has this long to disappear
 STUCK_S = 6.0  # no progress along the route for this long → give up its goal
@@ -682,7 +683,10 @@ class Autopilot:
     def _guard(self, vx: float, vy: float) -> tuple[float, float]:
         """Lidar guard, as an operator watching the robot: never drive toward anything the lidar
         sees within the robot's radius + AVOID_M; slide along it instead (odometry drifts, the
-        furniture does not)."""
+        furniture does not) — unless that leaves less than `GUARD_STOP_SHARE` of the speed: then
+        it is in the way, not beside it (a person stepping in front, a door swinging in), and the
+        robot stands until it has gone (the stuck rule drops the goal if it stays)."""
+        speed = math.hypot(vx, vy)
         scan = self.sensing.scan()
         if scan is None or len(scan.ranges) == 0:
             return vx, vy
@@ -700,6 +704,8 @@ class Autopilot:
             vx, vy = vx - approach[k] * nx[k], vy - approach[k] * ny[k]
             changed = True
         self.avoided += changed
+        if changed and math.hypot(vx, vy) < GUARD_STOP_SHARE * speed:
+            return 0.0, 0.0
         return vx, vy
 
     _guard_scan: LaserScanData | None = None

@@ -80,14 +80,16 @@ def test_lidar_guard_never_drives_into_what_it_sees(world) -> None:
     assert pilot._guard(0.2, 0.0) == (0.2, 0.0)  # no scan yet
     scan[0] = _wall_scan(0.14, 0.0)  # something 0.18 m ahead of base_link: inside radius + AVOID_M
     vx, vy = pilot._guard(0.2, 0.05)
-    assert vx == pytest.approx(0.0, abs=1e-6) and vy == pytest.approx(0.05)  # slide along, not into
+    assert (vx, vy) == (0.0, 0.0)  # head-on (a quarter of the speed would be left): stand, do not push
+    vx, vy = pilot._guard(0.1, 0.2)
+    assert vx == pytest.approx(0.0, abs=1e-6) and vy == pytest.approx(0.2)  # mostly along it: slide
     scan[0] = _wall_scan(0.19, 0.0)  # 0.2335 m ahead of base_link: beyond radius + AVOID_M, no effect
     assert pilot._guard(0.2, 0.05) == (0.2, 0.05)
     assert pilot._guard(-0.2, 0.0) == (-0.2, 0.0)  # backing away is fine
     scan[0] = _wall_scan(0.15, 2.0)  # left and a little behind base_link: forward is untouched
     assert pilot._guard(0.2, 0.0) == pytest.approx((0.2, 0.0))
     scan[0] = _wall_scan(1.0, 0.0)  # far away: no effect
-    assert pilot._guard(0.2, 0.0) == (0.2, 0.0) and pilot.avoided == 1
+    assert pilot._guard(0.2, 0.0) == (0.2, 0.0) and pilot.avoided == 2
 
 
 def test_short_cold_start_survey_explores_and_does_not_collide(tmp_path: Path) -> None:

@@ -11,10 +11,12 @@ walls and everything outside the bounds inflated by the robot radius + `margin_m
 1. explore: while a frontier (known free next to unknown, inside the bounds) is reachable, drive
    to the nearest standpoint that sees it; a frontier that cannot be reached, or that stays one
    after the robot stood there, is dropped and reported;
-2. cover: a greedy boustrophedon over the reachable coverage cells (`survey.cell_size_m`) still
-   short of `survey.samples_per_cell` scans, driven at the speed that gives a cell its missing
-   scans while the robot crosses it (cell / (missing × scan period), at most `survey.survey_speed`);
-   when the route ends (or is blocked, or the map changed under it) it plans the cells still short;
+2. cover: a travelling-salesman tour (robot/exploration.py `cover_route`) through the reachable
+   coverage cells (`survey.cell_size_m`) still short of `survey.samples_per_cell` scans, driven at
+   the speed that gives a cell its missing scans while the robot crosses it (what is left of the
+   cell along the route / (missing × scan period), at most `survey.survey_speed`), standing for
+   them at a route's end; when the route ends (or is blocked, or the map changed under it) it
+   plans the cells still short;
 3. done: every reachable cell has its scans: stand still and say so;
 4. home (battery-aware, whenever `Sensing.return_home` is given): once per replan it asks the
    supervisor whether the battery, at the measured discharge, still brings it home along its own
@@ -24,7 +26,8 @@ walls and everything outside the bounds inflated by the robot radius + `margin_m
 
 Following: pure pursuit on the estimated pose, facing the direction of travel or its opposite
 (mecanum wheels slip most when strafing), with a lidar guard that never drives toward anything
-within the robot radius + `AVOID_M`. Its commands go through the session's safety path as any
+within the robot radius + `AVOID_M` (it slides along a wall, and stands when what it sees is in
+the way rather than beside it). Its commands go through the session's safety path as any
 operator's do; it holds the deadman while it drives.
 """
 

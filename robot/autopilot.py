@@ -26,9 +26,8 @@ walls and everything outside the bounds inflated by the robot radius + `margin_m
 
 Following: pure pursuit on the estimated pose, facing the direction of travel or its opposite
 (mecanum wheels slip most when strafing), with a lidar guard that never drives toward anything
-within the robot radius + `AVOID_M` (it slides along a wall, and stands when what it sees is in
-the way rather than beside it). Its commands go through the session's safety path as any
-operator's do; it holds the deadman while it drives.
+within the robot radius + `AVOID_M` (it slides along what it sees). Its commands go through the
+session's safety path as any operator's do; it holds the deadman while it drives.
 """
 
 from __future__ import annotations
@@ -74,7 +73,6 @@ MAX_TURN_ACCEL = 2.0  # rad/s² (smooth turns keep the 25 Hz gyro integration ac
 HEADING_GAIN = 3.0
 REVERSE_SWITCH_RAD = math.radians(110)  # heading error that flips forward ↔ reverse driving
 AVOID_M = 0.05  # lidar guard: clearance kept beyond the robot radius
-GUARD_STOP_SHARE = 0.5  # the guard leaves less of the speed than this: stand instead of sliding
 LASER_X_M = 0.0435  # base_link → laser (URDF)
 ARRIVE_WAIT_S = 2.0  # at a standpoint, the frontier has this long to disappear
 STUCK_S = 6.0  # no progress along the route for this long → give up its goal
@@ -686,10 +684,7 @@ class Autopilot:
     def _guard(self, vx: float, vy: float) -> tuple[float, float]:
         """Lidar guard, as an operator watching the robot: never drive toward anything the lidar
         sees within the robot's radius + AVOID_M; slide along it instead (odometry drifts, the
-        furniture does not) — unless that leaves less than `GUARD_STOP_SHARE` of the speed: then
-        it is in the way, not beside it (a person stepping in front, a door swinging in), and the
-        robot stands until it has gone (the stuck rule drops the goal if it stays)."""
-        speed = math.hypot(vx, vy)
+        furniture does not)."""
         scan = self.sensing.scan()
         if scan is None or len(scan.ranges) == 0:
             return vx, vy
@@ -707,8 +702,6 @@ class Autopilot:
             vx, vy = vx - approach[k] * nx[k], vy - approach[k] * ny[k]
             changed = True
         self.avoided += changed
-        if changed and math.hypot(vx, vy) < GUARD_STOP_SHARE * speed:
-            return 0.0, 0.0
         return vx, vy
 
     _guard_scan: LaserScanData | None = None

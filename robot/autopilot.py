@@ -44,6 +44,7 @@ import numpy as np
 from pipeline.grid import GridSpec
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import scan_points
+from robot.bounds import bounds_polygon
 from robot.config import Config
 from robot.devices import LaserScanData, LinkState, LinkStatus, Pose2D, TeleopEvent, TeleopState
 from robot.exploration import (
@@ -115,30 +116,6 @@ class AutopilotNotice:
 
     stamp_ns: int
     text: str
-
-
-def bounds_polygon(points: Sequence[Sequence[float]] | None) -> tuple[Point, ...] | None:
-    """The operator's bounds as a polygon: two corners → their rectangle, ≥ 3 → that polygon.
-
-    Raises:
-        ValueError: not [x, y] pairs, a rectangle of no area, or a polygon of fewer than 3 corners.
-    """
-    if points is None:
-        return None
-    if any(len(p) != 2 for p in points):
-        raise ValueError("bounds: give [x, y] pairs in metres")
-    pts = [(float(p[0]), float(p[1])) for p in points]
-    if not all(math.isfinite(v) for p in pts for v in p):
-        raise ValueError("bounds: give finite [x, y] pairs in metres")
-    if len(pts) == 2:
-        (x0, y0), (x1, y1) = pts
-        if x0 == x1 or y0 == y1:
-            raise ValueError("bounds: the rectangle's two corners must differ in x and in y")
-        xa, xb, ya, yb = min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1)
-        return ((xa, ya), (xb, ya), (xb, yb), (xa, yb))
-    if len(pts) < 3:
-        raise ValueError("bounds: two corners of a rectangle, or at least three of a polygon")
-    return tuple(pts)
 
 
 class LidarMapper:
@@ -746,4 +723,4 @@ class Autopilot:
         self.enabled = False
 
 
-__all__ = ["Autopilot", "AutopilotNotice", "LidarMapper", "PurePursuit", "Sensing", "bounds_polygon", "crop"]
+__all__ = ["Autopilot", "AutopilotNotice", "LidarMapper", "PurePursuit", "Sensing", "crop"]

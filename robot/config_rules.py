@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pipeline.channels import is_channel_frequency
+from robot.bounds import polygon_problem
 
 
 class Invalid(ValueError):
@@ -176,6 +177,9 @@ class Points:
             points.append((float(p[0]), float(p[1])))
         if len(points) == 2 and (points[0][0] == points[1][0] or points[0][1] == points[1][1]):
             raise Invalid(self.allowed)
+        problem = polygon_problem(points) if len(points) > 2 else None
+        if problem is not None:
+            raise Invalid(f"{self.allowed} ({problem})")
         return tuple(points)
 
     @property

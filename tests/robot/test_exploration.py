@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.grid import GridSpec, coverage_quality
-from robot.autopilot import bounds_polygon
+from robot.bounds import bounds_polygon
 from robot.exploration import (
     PlanGrid,
     astar,
@@ -173,6 +173,8 @@ def test_bounds_polygon() -> None:
     for bad in ([[0, 0]], [[0, 0], [0, 1]], [[0, 0], [1, math.nan], [1, 1]], [[0, 0, 1], [1, 1]]):
         with pytest.raises(ValueError):
             bounds_polygon(bad)
+    with pytest.raises(ValueError, match="cross themselves"):
+        bounds_polygon([[0, 0], [2, 2], [2, 0], [0, 2]])
 
 
 def test_plan_grid_line_free_and_nearest_free() -> None:
@@ -191,6 +193,7 @@ def test_config_autopilot_bounds() -> None:
     c = config_from_dict({"survey": {"autopilot_bounds": [[0, 0], [2.5, 1]]}})
     assert c.survey.autopilot_bounds == ((0.0, 0.0), (2.5, 1.0))
     assert bounds_polygon(c.survey.autopilot_bounds) == ((0, 0), (2.5, 0), (2.5, 1), (0, 1))
-    for bad in ([[0, 0]], [[0, 0], [0, 1]], [[0, "a"], [1, 1]], [[0, 0, 0], [1, 1, 1]], "0,0,1,1"):
+    for bad in ([[0, 0]], [[0, 0], [0, 1]], [[0, "a"], [1, 1]], [[0, 0, 0], [1, 1, 1]], "0,0,1,1",
+                [[0, 0], [2, 2], [2, 0], [0, 2]]):
         with pytest.raises(InputError, match="autopilot_bounds"):
             config_from_dict({"survey": {"autopilot_bounds": bad}})

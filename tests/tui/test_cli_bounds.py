@@ -18,6 +18,8 @@ from tui.cli import main
     ("1,1;1,1;1,1x", "expected a number"),
     ("", "expected a number"),
     ("inf,0,1,1", "finite"),
+    ("0,0;2,2;2,0;0,2", "the bounds cross themselves: edge 1 meets edge 3"),  # a bow tie: was accepted
+    ("0,0;1,0;2,0", "fold back"),  # three corners on one line: no area
 ])
 def test_bad_bounds_are_refused(tmp_path: Path, capsys, text: str, says: str) -> None:
     out = tmp_path / "bag"

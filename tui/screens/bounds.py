@@ -16,7 +16,6 @@ vertex key.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -28,6 +27,7 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Static
 
+from robot.bounds import polygon_problem
 from robot.sim.geometry import polygon_area
 
 Point = tuple[float, float]
@@ -36,47 +36,6 @@ FAST_STEP = 5  # characters per shift+arrow
 
 # key → (columns right, rows down) on the screen; ↑ is +y on the map
 MOVE_KEYS: dict[str, tuple[int, int]] = {"up": (0, -1), "down": (0, 1), "left": (-1, 0), "right": (1, 0)}
-
-
-def _orient(a: Point, b: Point, c: Point) -> float:
-    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-
-
-def _on_segment(a: Point, b: Point, p: Point) -> bool:
-    """p (collinear with a-b) lies within the segment's box."""
-    return min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= p[1] <= max(a[1], b[1])
-
-
-def segments_touch(a: Point, b: Point, c: Point, d: Point) -> bool:
-    """The closed segments a-b and c-d share at least one point (crossing, touching or overlapping)."""
-    o1, o2, o3, o4 = _orient(a, b, c), _orient(a, b, d), _orient(c, d, a), _orient(c, d, b)
-    if ((o1 > 0 > o2) or (o1 < 0 < o2)) and ((o3 > 0 > o4) or (o3 < 0 < o4)):
-        return True
-    return ((o1 == 0 and _on_segment(a, b, c)) or (o2 == 0 and _on_segment(a, b, d))
-            or (o3 == 0 and _on_segment(c, d, a)) or (o4 == 0 and _on_segment(c, d, b)))
-
-
-def polygon_problem(points: Sequence[Point]) -> str | None:
-    """Why `points` (a closed polygon: the last vertex joins the first) cannot be the autopilot's
-    bounds, as one line; None when it can: ≥ 3 vertices, no two edges meeting but neighbours at
-    their shared vertex, none folding back onto its neighbour (a simple polygon, so it has an area)."""
-    n = len(points)
-    if n < 3:
-        return f"bounds need at least 3 vertices (have {n})"
-    edges = [(points[i], points[(i + 1) % n]) for i in range(n)]
-    for i in range(n):
-        for j in range(i + 1, n):
-            a, b = edges[i]
-            c, d = edges[j]
-            if j == i + 1 or (i == 0 and j == n - 1):  # neighbours share a vertex: only folding back counts
-                shared, p, q = (b, a, d) if j == i + 1 else (a, b, c)
-                u, v = (p[0] - shared[0], p[1] - shared[1]), (q[0] - shared[0], q[1] - shared[1])
-                if u[0] * v[1] - u[1] * v[0] == 0 and u[0] * v[0] + u[1] * v[1] > 0:
-                    return f"the bounds fold back on themselves at vertex {points.index(shared) + 1}"
-                continue
-            if segments_touch(a, b, c, d):
-                return f"the bounds cross themselves: edge {i + 1} meets edge {j + 1}"
-    return None
 
 
 @dataclass
@@ -249,4 +208,4 @@ class BoundsScreen(ModalScreen[Any]):
         return "\n".join(lines)
 
 
-__all__ = ["DEFAULT", "BoundsDraft", "BoundsScreen", "polygon_problem", "segments_touch"]
+__all__ = ["DEFAULT", "BoundsDraft", "BoundsScreen"]

@@ -35,7 +35,8 @@ if str(ROOT) not in sys.path:
 
 from benchmarks.site_bench import put_into_site, simulate_sessions  # noqa: E402
 
-# test_cli_site.py's fast starts: the first session maps the room from its middle
+# test_cli_site.py's fast starts: the first session maps the room from its middle (with 120 s
+# sessions "wed" covers the east end, which mon and tue never reach: docs/sites.md "Measured")
 T = TypeVar("T")
 FAST_STARTS = {"mon": (5.0, 2.0, 180.0), "tue": (4.0, 2.0, 45.0), "wed": (6.0, 2.0, -90.0)}
 

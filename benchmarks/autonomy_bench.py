@@ -12,7 +12,7 @@ The benchmark (not the autopilot) then reads the true map and computes the best 
 the same speed and dwell: 95 % × cells × 3 scans × the scan period (a cell crossed at the speed
 that gives it its three scans, or stood in for them: the least any plan can spend, since one
 scan counts for one cell) plus the transit of the shorter of two routes through every true
-reachable cell on the world's exact free space (robot/exploration.py's boustrophedon
+reachable cell on the world's exact free space (robot/features/exploration.py's boustrophedon
 `sweep_route`, and `cover_route`'s 2-opt tour given 2 s): its length beyond one cell per cell, at
 `survey.survey_speed` (the governor caps speed at ½ cell per scan dwell, ≈ 0.45 m/s in
 the simulator, above the 0.2 m/s survey speed, so the two plans drive at the same speed).
@@ -36,11 +36,11 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from robot.autopilot import ROBOT_RADIUS_M
 from robot.config import Config, replace_section
-from robot.exploration import cell_targets, cover_route, path_length, reachable_mask, sweep_route
 from robot.factory import reachable_cell_mask
-from robot.gridsurvey import build_plan_grid
+from robot.features.autopilot import ROBOT_RADIUS_M
+from robot.features.exploration import cell_targets, cover_route, path_length, reachable_mask, sweep_route
+from robot.features.gridsurvey import build_plan_grid
 from robot.runner import headless_survey
 from robot.sim import default_world, load_world
 from robot.sim.rearrange import Rearrangement, rearrange

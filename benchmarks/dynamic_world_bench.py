@@ -17,8 +17,8 @@ import dataclasses
 import time
 from pathlib import Path
 
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import NS_PER_S, SimClock
 from robot.devices import Twist
 from robot.sim import SimRobot, World, load_world
 from robot.sim.rearrange import Rearrangement, rearrange

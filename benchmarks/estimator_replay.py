@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.slam.se2 import compose
-from robot import pose as robot_pose
-from robot.autopilot import Autopilot
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core import pose as robot_pose
+from robot.core.clock import SimClock
 from robot.devices import Pose2D
 from robot.factory import build_session
+from robot.features.autopilot import Autopilot
 from robot.runner import run_fast
 from robot.sim.lidar import LASER_MOUNT
 
@@ -128,7 +128,7 @@ def main() -> None:
     rep = sub.add_parser("replay")
     rep.add_argument("file", type=Path)
     rep.add_argument("--motion-filter", action="store_true",
-                     help="the live estimator's motion filter (robot.pose.LIVE_MOTION_FILTER)")
+                     help="the live estimator's motion filter (robot.core.pose.LIVE_MOTION_FILTER)")
     args = ap.parse_args()
     if args.cmd == "record":
         print(f"{record(args.duration, args.seed, args.out)} estimator calls → {args.out}")

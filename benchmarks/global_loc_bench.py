@@ -77,7 +77,7 @@ def world_map(world, cell: float = 0.04) -> ScanMap:
 
 def start_poses(world, n: int, rng: np.random.Generator) -> np.ndarray:
     """n poses uniform in the survey area, clear of walls and furniture by the robot's radius."""
-    from robot.autopilot import ROBOT_RADIUS_M
+    from robot.features.autopilot import ROBOT_RADIUS_M
 
     poly = np.asarray(world.survey_area, dtype=float)
     lo, hi = poly.min(axis=0), poly.max(axis=0)

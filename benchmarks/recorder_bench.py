@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robot import rosmsg
+from robot.core import rosmsg
+from robot.core.recorder import BagRecorder, bag_size
 from robot.devices import BssObservation, GroundTruth, ImuReport, LaserScanData, Pose2D, Twist, WifiScan
-from robot.recorder import BagRecorder, bag_size
 
 T0 = 1_704_067_200_000_000_000
 MS = 1_000_000

@@ -17,8 +17,8 @@ import argparse
 import math
 import time
 
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
 from robot.sim import SimRobot, default_world
 from robot.sim.calibration import calibrate, report
 from robot.sim.scripted import DeadReckoning, drive, lawnmower

@@ -32,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.slam.se2 import wrap
 from robot.devices import Pose2D
+from robot.features.sitelocalize import PROPOSED
 from robot.runner import run_fast
 from robot.sim import default_world
-from robot.sitelocalize import PROPOSED
 from tests.robot._site_fixtures import office_map, site_session
 
 
@@ -44,7 +44,7 @@ def cpu_s() -> float:
 
 
 def start_poses(world, n: int, rng: np.random.Generator) -> list[Pose2D]:
-    from robot.autopilot import ROBOT_RADIUS_M
+    from robot.features.autopilot import ROBOT_RADIUS_M
 
     poly = np.asarray(world.survey_area, dtype=float)
     lo, hi = poly.min(axis=0), poly.max(axis=0)

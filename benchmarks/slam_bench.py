@@ -6,7 +6,7 @@
                                                        # the whole floor: round the loop and into rooms
 
 Rate: CPU time of this process (`time.process_time`), so a busy shared machine does not skew it;
-the live path measured is the robot's: `robot.pose.ScanMatchEstimator.update_odom/update_scan`
+the live path measured is the robot's: `robot.core.pose.ScanMatchEstimator.update_odom/update_scan`
 on `LaserScanData` (range filtering, de-skew, voxel filter, search, refinement, map updates).
 Real time needs 10 scans/s (the RPLIDAR S2's 10 Hz). Memory: the process's peak RSS and the size
 of the map arrays.
@@ -46,8 +46,8 @@ from pipeline.slam.offline import run_slam
 from pipeline.slam.se2 import compose, relative
 from pipeline.slam.synthetic import office_room, scan_at
 from pipeline.trajectory import Trajectory
+from robot.core.pose import ScanMatchEstimator
 from robot.devices import LaserScanData, Pose2D
-from robot.pose import ScanMatchEstimator
 
 LIDAR_HZ = 10.0
 
@@ -151,7 +151,7 @@ ROUTES = {"floor": FLOOR_ROUTE}
 def scripted_autopilot(route: list[tuple[float, float]]):
     """An `Autopilot.for_session` that drives `route` once (the autopilot's steering, lidar guard
     and stuck handling; no exploration, no coverage plan), for `headless_survey`."""
-    from robot.autopilot import Autopilot
+    from robot.features.autopilot import Autopilot
 
     class RouteAutopilot(Autopilot):
         def _replan(self, now_ns: int, pose: Pose2D) -> None:
@@ -212,7 +212,7 @@ def bench_survey(duration: float, seed: int, world: str | None, workdir: Path, l
     if bag is None:
         from unittest import mock
 
-        from robot.autopilot import Autopilot
+        from robot.features.autopilot import Autopilot
 
         drive = mock.patch.object(Autopilot, "for_session", scripted_autopilot(ROUTES[route])) if route \
             else contextlib.nullcontext()

@@ -50,7 +50,7 @@ TOPICS: dict[str, str] = {
     "/joy": JOY,
     "/survey/pose": POSE_STAMPED,
     "/survey/event": SURVEY_EVENT,
-    "/survey/speed_cap": SURVEY_EVENT,  # the speed governor's cap and why (robot/governor.py)
+    "/survey/speed_cap": SURVEY_EVENT,  # the speed governor's cap and why (robot/features/governor.py)
     "/battery": BATTERY,
     "/sim/ground_truth": ODOMETRY,
 }

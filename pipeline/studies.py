@@ -119,7 +119,7 @@ class GridPoint:
 
 
 def parse_grid_json(data: Any) -> list[GridPoint]:
-    """The paper-shaped grid JSON (robot/gridmode.py) → grid points.
+    """The paper-shaped grid JSON (robot/features/gridmode.py) → grid points.
 
     Accepts ``[{"location": {"x", "y"}, "scans": [[{"bssid", "rssi", ...}, ...], ...]}, ...]`` and
     the one-scan variant with ``"scan": [...]`` per object.

@@ -129,7 +129,8 @@ class SurveyConfig:
     # a building label ("" = not set); needs a floor
     building: str = setting("", Text(empty_ok=True, pattern=r"[^\x00-\x1f]{0,32}",
                                      what="a building label of up to 32 printable characters"))
-    # speed governor (robot/governor.py): the robot moves at most this share of a cell during one scan
+    # speed governor (robot/features/governor.py): the robot moves at most this share of a cell
+    # during one scan
     smear_cells: float = setting(0.5, Number(0, 10, lo_open=True))
     governor_autopilot: bool = setting(True, Flag())
     # teleop: "recording" = capped only while a bag is recorded (every scan then becomes a row)
@@ -144,7 +145,7 @@ class SafetyConfig:
     command_rate_hz: float = setting(20.0, Number(10, 200, unit="Hz"))
     input_timeout_s: float = setting(0.5, Number(0, 5, lo_open=True, unit="s"))  # input silent → zero
     deadman_required: bool = setting(True, Flag())
-    # supervised autonomy (robot/supervision.py): what stops the autopilot
+    # supervised autonomy (robot/features/supervision.py): what stops the autopilot
     presence_timeout_s: float = setting(5.0, Number(0.5, 600, unit="s"))  # presence key at least this often
     ui_timeout_s: float = setting(0.4, Number(0.1, 5, unit="s"))  # UI heartbeat older than this: frozen
     lidar_timeout_s: float = setting(0.3, Number(0.05, 5, unit="s"))  # no LiDAR scan for this long: dropout

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pipeline.channels import is_channel_frequency
-from robot.bounds import polygon_problem
+from robot.features.bounds import polygon_problem
 
 
 class Invalid(ValueError):

@@ -1,7 +1,7 @@
 """Build the devices a session drives: the simulator by default, real drivers when configured.
 
 `build(config, clock)` never touches hardware for the simulator; for a real robot it lazily
-imports `robot.drivers.build.build_real_devices` (so a machine without serial/evdev support still
+imports `robot.devices.drivers.build.build_real_devices` (so a machine without serial/evdev support still
 runs everything else). `build_session` wires a SurveySession to what `build` returned (survey
 area, reachable floor and start pose from the simulator's world; the configured pose estimator).
 """
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import InputError
-from robot.clock import Clock, SimClock
 from robot.config import Config
+from robot.core.clock import Clock, SimClock
 from robot.devices import Devices, Pose2D, PoseEstimator
 
 
@@ -49,10 +49,10 @@ def build(config: Config, clock: Clock | None = None, world: Any = None) -> tupl
         world = load_sim_world(config) if world is None else world
         sim = SimRobot(world, config, clock)
         return sim.devices(), sim
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
 
     try:
-        from robot.drivers.build import build_real_devices
+        from robot.devices.drivers.build import build_real_devices
     except ImportError as exc:
         raise InputError(f"real robot drivers are not available ({exc})") from None
     return build_real_devices(config, clock or WallClock()), None
@@ -60,7 +60,7 @@ def build(config: Config, clock: Clock | None = None, world: Any = None) -> tupl
 
 def laser_mount() -> Pose2D:
     """base_link → laser in the plane (the mount the recorder's /tf_static states)."""
-    from robot.rosmsg import STATIC_TRANSFORMS
+    from robot.core.rosmsg import STATIC_TRANSFORMS
 
     (lx, ly, _lz), (_r, _p, lyaw) = STATIC_TRANSFORMS["laser"]
     return Pose2D(lx, ly, lyaw)
@@ -70,7 +70,7 @@ def build_estimator(config: Config) -> PoseEstimator | None:
     """The pose estimator [lidar] pose_estimator selects (None = odometry only)."""
     if config.lidar.pose_estimator == "odom":
         return None
-    from robot.pose import make_pose_estimator
+    from robot.core.pose import make_pose_estimator
 
     return make_pose_estimator(config, laser_mount=laser_mount())
 
@@ -79,7 +79,7 @@ def build_estimator(config: Config) -> PoseEstimator | None:
 class SessionParts:
     """A wired session and what it drives (close() shuts everything down, stop frame last)."""
 
-    session: Any  # robot.session.SurveySession
+    session: Any  # robot.core.session.SurveySession
     devices: Devices
     sim: Any  # SimRobot | None
     world: Any  # World | None
@@ -97,7 +97,7 @@ class SessionParts:
 
 def reachable_cell_mask(world: Any, spec: Any, radius: float, sub: int = 5) -> np.ndarray:
     """(ny, nx) cells of `spec` holding at least one point the robot's centre can reach."""
-    from robot.aggregates import polygon_mask
+    from robot.core.aggregates import polygon_mask
 
     offs = (np.arange(sub) + 0.5) / sub
     xs = spec.x0 + (np.arange(spec.nx)[:, None] + offs[None, :]).ravel() * spec.cell
@@ -142,15 +142,15 @@ def build_session(
     """Devices + a SurveySession wired for them: the simulator's world gives the survey area, the
     reachable floor and the start pose; [lidar] pose_estimator selects the estimator.
     The session is not started (call `parts.session.start()`). `pose_estimator` replaces the
-    configured one (a site's, `robot.sitesession`)."""
-    from robot.session import SurveySession
+    configured one (a site's, `robot.features.sitesession`)."""
+    from robot.core.session import SurveySession
 
     if config.uses_simulator:
         clock = clock or SimClock()
         world = load_sim_world(config) if world is None else world
     devices, sim = build(config, clock, world)
     if sim is None:
-        from robot.clock import WallClock
+        from robot.core.clock import WallClock
 
         clock = clock or WallClock()
         world = None

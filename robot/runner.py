@@ -24,12 +24,12 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from robot.clock import SIM_EPOCH_NS, SimClock
 from robot.config import Config
+from robot.core.clock import SIM_EPOCH_NS, SimClock
+from robot.core.recorder import bag_size
+from robot.core.safety import install_exit_stops
+from robot.core.session import SurveySession
 from robot.factory import build_session, load_sim_world, reachable_cell_mask
-from robot.recorder import bag_size
-from robot.safety import install_exit_stops
-from robot.session import SurveySession
 
 NS_PER_S = 1_000_000_000
 MIN_WAKE_GAP_S = 0.01  # a woken tick comes at least this long after the previous tick (≤ 100 Hz)
@@ -277,7 +277,7 @@ def headless_survey(
     in metres), else the world's survey area (the room an operator would mark), or everything
     reachable with `explore_all`.
     """
-    from robot.autopilot import ROBOT_RADIUS_M, Autopilot
+    from robot.features.autopilot import ROBOT_RADIUS_M, Autopilot
 
     out = Path(out).expanduser()
     if out.exists():

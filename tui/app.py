@@ -57,7 +57,7 @@ class AppOptions:
     start_runner: bool = True  # False: the caller advances the simulator (tests, snapshots)
     out_dir: Path | None = None  # where CSVs/models go (default: next to the bag)
     color_depth: str | None = None  # "truecolor" | "256" | "16"; None = what the terminal reports
-    # the autopilot's operator rules (presence key, UI heartbeat; robot/supervision.py); None: armed
+    # the autopilot's operator rules (presence key, UI heartbeat; robot/features/supervision.py); None: armed
     # when the app runs the real-time control loop (tests that advance simulated time arm them themselves)
     operator_rules: bool | None = None
 
@@ -94,17 +94,17 @@ class Backend:
 
     Attributes:
         config: the frozen configuration.
-        session: the `robot.session.SurveySession` (public API of docs/architecture.md).
+        session: the `robot.core.session.SurveySession` (public API of docs/architecture.md).
         clock: the session's clock.
         sim: the `robot.sim.SimRobot` in simulation, else None.
-        keyboard: the `robot.teleop.KeyboardTeleop` the driving keys pulse, or None.
+        keyboard: the `robot.core.teleop.KeyboardTeleop` the driving keys pulse, or None.
         runner: the `robot.runner.RealtimeRunner` (started by the app), or None.
         occupancy: walls/furniture for the map as (GridSpec, bool array), or None.
         bounds: the map's view (xmin, ymin, xmax, ymax), or None = from the data.
         world: the simulator's world (enables the autopilot), or None.
         teleop: the operator's teleop source (keyboard/gamepad mux) the session drives with.
         tasks: the warm `tui.tasks.TaskProcess` that runs export/train, or None (spawned on demand).
-        site: the `robot.sitesession.SiteFloor` of `drive --site`, or None.
+        site: the `robot.features.sitesession.SiteFloor` of `drive --site`, or None.
     """
 
     config: Config
@@ -124,12 +124,12 @@ class Backend:
 
 def build_teleop(config: Config, clock: Any, keyboard: Any) -> Any:
     """Keyboard alone, or keyboard muxed with the gamepad driver ([teleop] source)."""
-    from robot.teleop import TeleopMux
+    from robot.core.teleop import TeleopMux
 
     source = config.teleop.source
     if source == "keyboard":
         return TeleopMux(keyboard)
-    from robot.drivers.gamepad import Gamepad
+    from robot.devices.drivers.gamepad import Gamepad
 
     pad = Gamepad(config, clock)
     pad.start()
@@ -142,11 +142,11 @@ def build_backend(config: Config, *, clock: Any = None, start_session: bool = Tr
 
     The runner is created but not started (`SurveyApp` starts it once the UI is up). With
     `warm_tasks` the export/train process is spawned now (else on the first task). With `site`
-    (`robot.sitesession.SiteFloor`) the session localizes in the floor's map and registers its bags.
+    (`robot.features.sitesession.SiteFloor`) the session localizes in the floor's map and registers its bags.
     """
+    from robot.core.teleop import KeyboardTeleop
     from robot.factory import build_session
     from robot.runner import RealtimeRunner
-    from robot.teleop import KeyboardTeleop
     from tui.tasks import TaskProcess, preload_pipeline
 
     preload_pipeline()

@@ -17,7 +17,7 @@ from textual.message import Message
 
 @dataclass
 class SessionEventPosted(Message, bubble=False):
-    """A `robot.session.SessionEvent` (recording, estop, teleop, scan, fault, mark, ...)."""
+    """A `robot.core.session.SessionEvent` (recording, estop, teleop, scan, fault, mark, ...)."""
 
     stamp_ns: int
     level: str  # "info" | "warning" | "error"

@@ -65,7 +65,7 @@ def seed(text: str) -> int:
 def autopilot_bounds(text: str) -> tuple[tuple[float, float], ...] | str:
     """`--bounds`: "X0,Y0,X1,Y1" (a rectangle), "x,y;x,y;x,y…" (a polygon) in metres, or "all"
     (explore everything reachable)."""
-    from robot.bounds import bounds_polygon
+    from robot.features.bounds import bounds_polygon
 
     if text.strip().lower() == "all":
         return "all"

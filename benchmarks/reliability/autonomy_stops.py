@@ -1,6 +1,6 @@
 """Supervised autonomy: time from each stop rule's trigger to the zero-velocity frame on the X3 wire.
 
-The robot is the emulated X3 board (robot/emulators: the real `X3Board` driver over a pty, the
+The robot is the emulated X3 board (robot/devices/emulators: the real `X3Board` driver over a pty, the
 simulator behind it; the S2 LiDAR on a second pty for the dropout rule); a session and its
 `RealtimeRunner` drive it with an autonomous source (`Cruise`: named "autopilot", so the session
 applies the governor and the stop rules exactly as to the autopilot; the rules sit at the
@@ -53,8 +53,8 @@ from benchmarks.reliability.stop_latency import (
 )
 from robot.config import Config, replace_section
 from robot.devices import LinkState, LinkStatus, TeleopEvent, TeleopState, Twist
-from robot.emulators.harness import start_emulated_robot
-from robot.supervision import distance_outside
+from robot.devices.emulators.harness import start_emulated_robot
+from robot.features.supervision import distance_outside
 
 BTN_TL = 0x136  # xinput profile: LB, the deadman = the presence button
 
@@ -116,8 +116,8 @@ def measure(rule: str, tmp: Path) -> Measurement:
     if rule == "ssh_drop":
         m = fault_process("ssh_drop", tmp)
         return dataclasses.replace(m, fault=rule)
+    from robot.core.session import SurveySession
     from robot.runner import RealtimeRunner
-    from robot.session import SurveySession
 
     config = Config()
     if rule != "lidar_dropout":

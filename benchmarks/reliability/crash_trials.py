@@ -1,7 +1,7 @@
 """Crash-safe recording: SIGKILL a recording survey at random moments, recover, count what survived.
 
 Each trial starts a child process that runs a full simulated survey session (autopilot, every
-sensor at its real rate, every topic recorded through `robot.recorder.BagRecorder`) either in
+sensor at its real rate, every topic recorded through `robot.core.recorder.BagRecorder`) either in
 real time (`RealtimeRunner`, as under the TUI) or as fast as the CPU allows (`run_fast`, as
 `wifi-survey simulate`). The child journals every message it hands to the recorder — topic,
 stamp, wall time of the hand-off, CRC-32 of the bytes — with unbuffered appends (the kernel
@@ -51,10 +51,10 @@ Key = tuple[str, int, int]  # topic, stamp ns, crc32 of the serialized bytes
 # ----------------------------------------------------------------------------- the child
 def child(bag: str, storage: str, journal: str, mode: str) -> None:
     """Record a simulated survey into `bag` until killed, journaling every hand-off."""
-    from robot.autopilot import Autopilot
     from robot.config import Config, replace_section
+    from robot.core.recorder import BagRecorder
     from robot.factory import build_session
-    from robot.recorder import BagRecorder
+    from robot.features.autopilot import Autopilot
     from robot.runner import RealtimeRunner, run_fast
 
     fd = os.open(journal, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)

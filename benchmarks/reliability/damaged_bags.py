@@ -3,7 +3,7 @@
 Shared by the regression tests and the adversarial campaign; every builder writes a new bag
 directory at `path` and is deterministic for its arguments.
 
-* `killed_sqlite_survey` — our recorder (`robot.recorder.BagRecorder`, sqlite3, WAL) writing a
+* `killed_sqlite_survey` — our recorder (`robot.core.recorder.BagRecorder`, sqlite3, WAL) writing a
   20-scan synthetic survey in a child process that is SIGKILLed after its last commit, with a
   checkpoint after scan 10 (as SQLite's auto-checkpoint does every 4 MB in a long survey): the
   `.db3` holds the first half, `-wal` the rest, no metadata.yaml. Copied afterwards, as a bag
@@ -38,7 +38,7 @@ SEED = 4
 _KILLED_WRITER = textwrap.dedent(
     """
     import os, signal, sqlite3, sys, time
-    from robot.recorder import BagRecorder
+    from robot.core.recorder import BagRecorder
     from tests.pipeline.bagfactory import make_survey, survey_messages
 
     bag, duration = sys.argv[1], float(sys.argv[2])

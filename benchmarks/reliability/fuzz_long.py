@@ -3,12 +3,12 @@
 Targets (the check functions are shared with tests/reliability/test_reliability_fuzz.py, which
 runs them under hypothesis for a few hundred cases each in the default run):
 
-* `x3`: the X3 board codec (`robot.drivers.x3_protocol`): `FrameDecoder` on both ends (board
+* `x3`: the X3 board codec (`robot.devices.drivers.x3_protocol`): `FrameDecoder` on both ends (board
   reports, host commands) over random chunking, `parse_report` / `parse_motion` on what it yields;
-* `evdev`: `robot.drivers.evdev.decode_events` and the gamepad's `PadState.feed` on the records;
-* `iw`: `robot.drivers.iw.parse_scan` and `parse_iw_dev` on mutated real `iw` output;
-* `nmcli`: `robot.drivers.nmcli.parse_list` / `split_terse` on mutated real `nmcli -t` output;
-* `rplidar`: `robot.drivers.rplidar_protocol` capsule/node streams, descriptors, requests, device
+* `evdev`: `robot.devices.drivers.evdev.decode_events` and the gamepad's `PadState.feed` on the records;
+* `iw`: `robot.devices.drivers.iw.parse_scan` and `parse_iw_dev` on mutated real `iw` output;
+* `nmcli`: `robot.devices.drivers.nmcli.parse_list` / `split_terse` on mutated real `nmcli -t` output;
+* `rplidar`: `robot.devices.drivers.rplidar_protocol` capsule/node streams, descriptors, requests, device
   info, health and configuration answers, and the revolution assembler.
 
 Every check asserts: no exception escapes; every decoded item is well formed; and the decoder
@@ -29,9 +29,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from robot.drivers import evdev, iw, nmcli
-from robot.drivers import rplidar_protocol as rp
-from robot.drivers import x3_protocol as xp
+from robot.devices.drivers import evdev, iw, nmcli
+from robot.devices.drivers import rplidar_protocol as rp
+from robot.devices.drivers import x3_protocol as xp
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
@@ -81,7 +81,7 @@ def check_x3(data: bytes, cuts: list[int]) -> None:
 def check_evdev(data: bytes) -> None:
     """Whole 24-byte records out, the partial tail kept; the pad state machine takes any record."""
     from robot.config import Config
-    from robot.drivers.gamepad import PadState, profile_for, resolve_profile
+    from robot.devices.drivers.gamepad import PadState, profile_for, resolve_profile
 
     events, rest = evdev.decode_events(data)
     assert len(events) == len(data) // evdev.EVENT_SIZE and len(rest) == len(data) % evdev.EVENT_SIZE

@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from robot.autopilot import Autopilot
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
+from robot.core.recorder import bag_size
 from robot.factory import build_session
-from robot.recorder import bag_size
+from robot.features.autopilot import Autopilot
 from robot.runner import run_fast
 
 

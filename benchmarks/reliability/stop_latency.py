@@ -1,6 +1,6 @@
 """Stop on every fault: time from a fault to the first stop frame on the X3 wire.
 
-The robot is the emulated X3 board (robot/emulators: the real `X3Board` driver over a pty, the
+The robot is the emulated X3 board (robot/devices/emulators: the real `X3Board` driver over a pty, the
 simulator behind the board); every frame the driver writes is logged with its arrival time, and a
 fault's latency is the time from injecting it to the first zero-velocity motion frame
 `FF FC 0A 12 01 00 00 00 00 00 00 1D` after it. Before each fault the robot is driving (the last
@@ -54,10 +54,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from robot.config import Config, replace_section
-from robot.drivers import evdev
-from robot.drivers import x3_protocol as xp
-from robot.emulators.harness import config_overrides_toml, start_emulated_robot
-from robot.emulators.x3_emulator import X3Emulator
+from robot.devices.drivers import evdev
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.emulators.harness import config_overrides_toml, start_emulated_robot
+from robot.devices.emulators.x3_emulator import X3Emulator
 
 BOUND_S = 0.5
 STOP = xp.encode_stop()
@@ -160,7 +160,7 @@ class FifoPad:
             self._hand_thread = None
 
     def gamepad(self, config: Config, clock: object, **kw: object):
-        from robot.drivers.gamepad import Gamepad
+        from robot.devices.drivers.gamepad import Gamepad
 
         def no_ioctl(fd: int, code: int = 0):
             raise OSError(errno.ENOTTY, "not a real evdev node")
@@ -184,9 +184,9 @@ class FifoPad:
 @contextlib.contextmanager
 def session_rig(tmp: Path) -> Iterator[tuple]:
     """Session + RealtimeRunner over the emulated board, driven by a FIFO gamepad (muxed with keys)."""
+    from robot.core.session import SurveySession
+    from robot.core.teleop import KeyboardTeleop, TeleopMux
     from robot.runner import RealtimeRunner
-    from robot.session import SurveySession
-    from robot.teleop import KeyboardTeleop, TeleopMux
 
     cfg, hw = _emulated()
     pad_dev = FifoPad(tmp)
@@ -289,9 +289,9 @@ def fault_pad(kind: str) -> Measurement:
 
 def fault_serial_vanish() -> Measurement:
     """Port gone and back on the same path: the first frame after the return must be a stop."""
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
     from robot.devices import LinkState, Twist
-    from robot.drivers.x3_board import X3Board
+    from robot.devices.drivers.x3_board import X3Board
 
     with tempfile.TemporaryDirectory() as tmp:
         first = X3Emulator().start()

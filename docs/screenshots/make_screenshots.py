@@ -21,8 +21,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
 
-from robot.clock import SimClock  # noqa: E402
 from robot.config import Config, replace_section  # noqa: E402
+from robot.core.clock import SimClock  # noqa: E402
 from robot.runner import run_fast  # noqa: E402
 from tui.app import AppOptions, build_backend, make_app  # noqa: E402
 

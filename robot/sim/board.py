@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from robot import kinematics
 from robot.config import Config
+from robot.core import kinematics
 from robot.devices import (
     AttitudeReport,
     BoardReport,

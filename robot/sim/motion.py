@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot import kinematics
-from robot.clock import Clock
+from robot.core import kinematics
+from robot.core.clock import Clock
 from robot.devices import LinkState, LinkStatus, Twist
 
 ROBOT_RADIUS_M = 0.17  # disc around the 0.30 × 0.25 m X3 footprint used for collisions and planning

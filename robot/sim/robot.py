@@ -21,8 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from robot.clock import Clock
 from robot.config import Config
+from robot.core.clock import Clock
 from robot.devices import Devices, GroundTruth, LinkState, LinkStatus, Pose2D, Twist
 from robot.sim.board import BoardParams, SimBoard, board_params
 from robot.sim.dynamics import Dynamics

@@ -1,6 +1,6 @@
 """Test and benchmark helpers: a waypoint driver that uses the TRUE pose (it cheats), dead reckoning.
 
-Not the autopilot (robot/autopilot.py plans on the map and drives through the safety supervisor);
+Not the autopilot (robot/features/autopilot.py plans on the map and drives through the safety supervisor);
 this exists to exercise the simulator the way a survey does, with holonomic (strafing) legs.
 """
 
@@ -11,8 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from robot import kinematics
-from robot.clock import NS_PER_S
+from robot.core import kinematics
+from robot.core.clock import NS_PER_S
 from robot.devices import EncoderReport, ImuReport, Twist
 from robot.sim.geometry import wrap_angle
 from robot.sim.robot import SimRobot

@@ -233,7 +233,7 @@ def test_tracking_skips_the_search_only_when_refining_the_prediction_stays_in_it
 
 
 def test_live_odometry_lookup_equals_se2_interpolate():
-    from robot.pose import _odom_lookup
+    from robot.core.pose import _odom_lookup
 
     stamps = np.arange(12) * 40_000_000  # 25 Hz
     yaw = wrap(3.0 + 0.05 * np.arange(12))  # crosses ±π

@@ -1,4 +1,4 @@
-"""The simulated stop-and-collect grid survey (robot/gridsurvey.py) and its comparison."""
+"""The simulated stop-and-collect grid survey (robot/features/gridsurvey.py) and its comparison."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from pipeline.fingerprints import FingerprintTable
 from pipeline.studies import compare_grid, parse_grid_json
 from robot.config import Config
-from robot.gridsurvey import GridTiming, run_grid_survey, snake_order
+from robot.features.gridsurvey import GridTiming, run_grid_survey, snake_order
 
 
 def test_snake_order() -> None:

@@ -18,7 +18,7 @@ from rosbags.rosbag2 import Reader
 from ruamel.yaml import YAML
 
 from benchmarks.reliability import damaged_bags
-from robot.recovery import recover_bag
+from robot.core.recovery import recover_bag
 from tests.shared_data import BAGS
 from tui.cli import main
 

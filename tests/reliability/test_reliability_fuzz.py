@@ -21,7 +21,7 @@ from benchmarks.reliability.fuzz_long import (
     check_rplidar,
     check_x3,
 )
-from robot.drivers import evdev
+from robot.devices.drivers import evdev
 
 FAST = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 cuts = st.lists(st.integers(0, 400), max_size=6)

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from benchmarks.reliability.crash_trials import crash_trial, read_rosbags, read_sqlite
-from robot.autopilot import Autopilot
 from robot.config import Config, replace_section
 from robot.factory import build_session
+from robot.features.autopilot import Autopilot
 from robot.runner import run_fast
 from tui.cli import main
 
@@ -124,9 +124,9 @@ def test_disk_full_while_recording(tiny_fs: Path, tmp_path: Path, storage: str, 
 
 FSYNC_WRITER = """
 import sys, time
-from robot import rosmsg
+from robot.core import rosmsg
 from robot.devices import Twist
-from robot.recorder import BagRecorder
+from robot.core.recorder import BagRecorder
 rec = BagRecorder(sys.argv[1], storage=sys.argv[2]).open()
 t_end = time.monotonic() + 2.0
 i = 0

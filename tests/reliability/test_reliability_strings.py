@@ -17,9 +17,9 @@ from textual.app import App, ComposeResult
 from pipeline.export import hash_bssid
 from pipeline.schema import typestore
 from pipeline.text import sanitize_for_terminal, surrogates_to_escapes, unescape_ssid
-from robot import rosmsg
+from robot.core import rosmsg
 from robot.devices import WifiScan
-from robot.drivers.nmcli import parse_list
+from robot.devices.drivers.nmcli import parse_list
 from tui.cli import main
 from tui.widgets.ap_table import APRowView, APTable
 from tui.widgets.log_panel import LogPanel

@@ -32,7 +32,7 @@ def scan_points_at(world, pose: np.ndarray, rng: np.random.Generator) -> np.ndar
 
 def mapping_poses(world, spacing: float = 1.0) -> np.ndarray:
     """A lattice of free poses over the survey area (the robot's radius clear of furniture)."""
-    from robot.autopilot import ROBOT_RADIUS_M
+    from robot.features.autopilot import ROBOT_RADIUS_M
 
     poly = np.asarray(world.survey_area, dtype=float)
     lo, hi = poly.min(axis=0) + 0.4, poly.max(axis=0) - 0.4
@@ -61,12 +61,12 @@ def site_session(world, prior: OccupancyGrid, start, seed: int = 2, **options):
     → (sim, session, estimator, teleop)."""
     import dataclasses
 
-    from robot.clock import SimClock
     from robot.config import Config, replace_section
+    from robot.core.clock import SimClock
+    from robot.core.session import SurveySession
     from robot.devices import Pose2D
-    from robot.session import SurveySession
+    from robot.features.sitelocalize import SitePoseEstimator
     from robot.sim import SimRobot
-    from robot.sitelocalize import SitePoseEstimator
     from tests.robot._session_fakes import ManualTeleop
 
     config = replace_section(replace_section(Config(), "sim", seed=seed), "lidar", pose_estimator="lidar")

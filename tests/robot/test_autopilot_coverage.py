@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robot.autopilot import ROBOT_RADIUS_M, Autopilot, PurePursuit, Sensing
 from robot.config import Config, replace_section
 from robot.devices import LaserScanData, Pose2D
+from robot.features.autopilot import ROBOT_RADIUS_M, Autopilot, PurePursuit, Sensing
 from robot.runner import headless_survey
 from robot.sim import default_world
 
@@ -116,7 +116,7 @@ def test_cold_start_office_covers_most_cells_three_times(tmp_path: Path) -> None
 
 
 def autonomy_stops(bag: Path) -> list[str]:
-    """The labels of the bag's autonomy_stop events (robot/supervision.py's stop rules)."""
+    """The labels of the bag's autonomy_stop events (robot/features/supervision.py's stop rules)."""
     from rosbags.rosbag2 import Reader
 
     from pipeline.schema import typestore

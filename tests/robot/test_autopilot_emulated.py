@@ -1,7 +1,7 @@
 """The same autopilot code against the emulated X3 board and RPLIDAR S2 on pseudo-terminals.
 
 One module-scoped run: the simulator in real time inside the emulated hardware
-(robot/emulators/harness.py), the real drivers on the ptys (X3Board, RPLidar), a SurveySession
+(robot/devices/emulators/harness.py), the real drivers on the ptys (X3Board, RPLidar), a SurveySession
 with the live LiDAR pose (the scan matcher), the autopilot as its teleop source with an operator
 armed (presence key and UI heartbeat simulated by a thread), recording a bag. After `DRIVE_S` the
 presence pings stop; the presence rule must put a zero-velocity frame on the board's pty within
@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 
 from pipeline.bagread import open_bag, read_wifi
-from robot.autopilot import Autopilot
-from robot.clock import WallClock
 from robot.config import Config, replace_section
-from robot.drivers import x3_protocol as xp
-from robot.emulators.harness import start_emulated_hardware
+from robot.core.clock import WallClock
+from robot.core.pose import ScanMatchEstimator
+from robot.core.session import SurveySession
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.emulators.harness import start_emulated_hardware
 from robot.factory import build_estimator
-from robot.pose import ScanMatchEstimator
+from robot.features.autopilot import Autopilot
 from robot.runner import RealtimeRunner
-from robot.session import SurveySession
 from robot.sim import SimRobot, default_world
 from robot.sim.geometry import point_segment_distance
 

@@ -10,14 +10,14 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.grid import GridSpec
-from robot.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
 from robot.config import Config, load_config, replace_section
 from robot.devices import Pose2D
 from robot.factory import build_session
+from robot.features.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
+from robot.features.supervision import ReturnHome
 from robot.runner import run_fast
 from robot.sim import default_world
 from robot.sim.board import BoardParams, board_params
-from robot.supervision import ReturnHome
 
 NS = 1_000_000_000
 DT = 0.05

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from robot.autopilot import Autopilot, Sensing
 from robot.config import Config, replace_section
 from robot.devices import Pose2D
 from robot.factory import build_session
+from robot.features.autopilot import Autopilot, Sensing
 from robot.runner import run_fast
 from robot.sim.world import World
 
@@ -33,11 +33,11 @@ def _loads(module: str) -> set[str]:
 
 
 def test_the_autopilot_imports_no_simulator_module() -> None:
-    for module in ("robot.autopilot", "robot.exploration"):
+    for module in ("robot.features.autopilot", "robot.features.exploration"):
         loaded = _loads(module)
         assert module in loaded
         assert not {m for m in loaded if m == "robot.sim" or m.startswith("robot.sim.")}, module
-        assert not {"robot.factory", "robot.runner", "robot.session"} & loaded, module
+        assert not {"robot.factory", "robot.runner", "robot.core.session"} & loaded, module
 
 
 def reaches(root: object, kind: type) -> bool:

@@ -8,8 +8,11 @@ import math
 import pytest
 
 from pipeline.errors import InputError
-from robot import kinematics
-from robot.calibration import (
+from robot.config import Config, RobotConfig
+from robot.core import kinematics
+from robot.core.clock import SimClock
+from robot.devices import EncoderReport, Twist
+from robot.features.calibration import (
     CountRecorder,
     calibrate,
     calibrate_distance,
@@ -17,9 +20,6 @@ from robot.calibration import (
     count_delta,
     detect_encoder_order,
 )
-from robot.clock import SimClock
-from robot.config import Config, RobotConfig
-from robot.devices import EncoderReport, Twist
 from robot.sim import SimRobot, default_world
 
 
@@ -137,8 +137,8 @@ def test_count_recorder_keeps_only_encoder_reports() -> None:
 
 
 def test_gyro_scale_from_a_simulated_spin(sim_and_counts) -> None:
-    from robot.calibration import gyro_scale
-    from robot.drivers.x3_board import flip_imu
+    from robot.devices.drivers.x3_board import flip_imu
+    from robot.features.calibration import gyro_scale
 
     sim, rec = sim_and_counts
     rec.recording_imu = True

@@ -165,8 +165,8 @@ def test_every_field_of_every_section_has_a_rule() -> None:
 
 
 def test_choices_agree_with_the_modules_that_use_them() -> None:
-    from robot.drivers.build import LIDAR_BACKENDS, WIFI_BACKENDS
-    from robot.recorder import STORAGES
+    from robot.core.recorder import STORAGES
+    from robot.devices.drivers.build import LIDAR_BACKENDS, WIFI_BACKENDS
 
     r = rules()
     assert set(r["survey", "storage"].options) == set(STORAGES)

@@ -1,4 +1,4 @@
-"""The cover route (robot/exploration.py): a short order over the cells still short of scans,
+"""The cover route (robot/features/exploration.py): a short order over the cells still short of scans,
 near-wall cells reached in their reachable strip, cells that have their scans not re-driven."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline.grid import GridSpec
-from robot.exploration import cover_order, cover_route, path_length, plan_map, reachable_mask
+from robot.features.exploration import cover_order, cover_route, path_length, plan_map, reachable_mask
 
 CLEAR = 0.17  # the autopilot's clearance (robot radius)
 
@@ -116,9 +116,9 @@ def test_the_speed_in_a_short_cell_gives_it_its_missing_scans_and_stays_as_scans
     speed is what is left of it / 3 s; after a scan there (2 missing, ⅓ of the way in) it stays
     the same (cell / missing would jump to 0.165 m/s and leave the cell a scan short); a cell
     that has its scans is crossed at the survey speed."""
-    from robot.autopilot import Autopilot, PurePursuit, Sensing, _Plan
     from robot.config import Config
     from robot.devices import Pose2D
+    from robot.features.autopilot import Autopilot, PurePursuit, Sensing, _Plan
 
     cov = GridSpec(0.0, 0.0, 0.33, 6, 1)
     counts = np.zeros(cov.shape)
@@ -147,7 +147,7 @@ def test_the_follower_turns_back_at_a_dead_end_instead_of_stalling_there() -> No
     """A route that goes into a dead-end cell and comes back along the same line: at the tip the
     robot is as near the leg it came along as the one it leaves on; the follower must take the
     second (before, the projection stayed on the first and the robot stood at the tip)."""
-    from robot.autopilot import PurePursuit
+    from robot.features.autopilot import PurePursuit
 
     f = PurePursuit([(0.0, 0.0), (1.0, 0.0), (0.3, 0.0), (0.3, 0.5)])
     x, y = 0.0, 0.0
@@ -165,10 +165,10 @@ def test_the_follower_turns_back_at_a_dead_end_instead_of_stalling_there() -> No
 def _planner_only_survey(world, duration_s: float) -> tuple[float | None, float]:
     """The autopilot on the world's true map (a saved map), ideal kinematics, a scan every second
     counted at the pose of its middle: (time until 95 % of the reachable cells had 3, share at the end)."""
-    from robot.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
     from robot.config import Config
     from robot.devices import Pose2D
     from robot.factory import reachable_cell_mask
+    from robot.features.autopilot import ROBOT_RADIUS_M, Autopilot, Sensing
 
     config = Config()
     spec5, occ = world.occupancy(0.05)

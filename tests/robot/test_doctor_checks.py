@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from robot.config import Config, replace_section
-from robot.doctor import (
+from robot.devices.doctor import (
     FAIL,
     OK,
     SKIP,
@@ -30,7 +30,7 @@ from robot.doctor import (
     run_checks,
     serial_bridges,
 )
-from robot.drivers.iw import RunResult
+from robot.devices.drivers.iw import RunResult
 
 ROOT = Path(__file__).resolve().parents[2]
 SETCAP_NET_ADMIN_EP = struct.pack("<IIIII", 0x02000001, 1 << 12, 0, 0, 0)  # what setcap writes
@@ -275,8 +275,8 @@ def test_text_checklist(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.
 
 
 def test_probes_against_the_emulators() -> None:
-    from robot.emulators.s2_emulator import S2Emulator
-    from robot.emulators.x3_emulator import X3Emulator
+    from robot.devices.emulators.s2_emulator import S2Emulator
+    from robot.devices.emulators.x3_emulator import X3Emulator
 
     board = X3Emulator(version=(3, 5)).start()
     lidar = S2Emulator().start()
@@ -318,7 +318,7 @@ def test_trial_scan(robot: Robot) -> None:
 
 
 def test_gamepad_profile_guess_from_the_stick_range(robot: Robot) -> None:
-    from robot.drivers.evdev import AbsInfo
+    from robot.devices.drivers.evdev import AbsInfo
 
     hid = robot.run(read_absinfo=lambda fd, code: AbsInfo(128, 0, 255))
     assert hid["gamepad profile"].status == WARN

@@ -16,14 +16,14 @@ import pytest
 from pipeline.bagread import open_bag, read_ground_truth, read_trajectory, read_wifi
 from pipeline.errors import InputError
 from pipeline.export import export_bag
-from robot.clock import SimClock, WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock, WallClock
+from robot.core.session import SurveySession
 from robot.devices import LinkState, LinkStatus, TeleopState, Twist
-from robot.drivers import x3_protocol as xp
-from robot.drivers.x3_board import X3Board
-from robot.emulators.harness import start_emulated_hardware
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.drivers.x3_board import X3Board
+from robot.devices.emulators.harness import start_emulated_hardware
 from robot.runner import RealtimeRunner, headless_survey
-from robot.session import SurveySession
 from robot.sim import SimRobot, default_world
 
 RECORD_S = 10.0
@@ -211,7 +211,7 @@ def test_harness_with_a_simclock_sim_runs_in_real_time() -> None:
 
 
 def test_start_emulated_robot_in_one_call() -> None:
-    from robot.emulators.harness import start_emulated_robot
+    from robot.devices.emulators.harness import start_emulated_robot
 
     config, hw = start_emulated_robot(Config(), wifi="sim")
     try:
@@ -229,7 +229,7 @@ def test_start_emulated_robot_in_one_call() -> None:
 
 
 def test_emulated_survey_one_call(tmp_path: Path) -> None:
-    from robot.emulators.harness import emulated_survey
+    from robot.devices.emulators.harness import emulated_survey
 
     result = emulated_survey(Config(), 4.0, tmp_path / "bag")
     assert result.last_frame_is_stop
@@ -248,11 +248,12 @@ def test_standalone_emulated_robot_for_another_process(tmp_path: Path) -> None:
     import sys
 
     from robot.config import load_config
-    from robot.drivers.build import build_real_devices
+    from robot.devices.drivers.build import build_real_devices
 
     cfg_path = tmp_path / "emu.toml"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "robot.emulators.harness", "--write", str(cfg_path), "--seconds", "20"],
+        [sys.executable, "-m", "robot.devices.emulators.harness", "--write", str(cfg_path),
+         "--seconds", "20"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
     try:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from robot.drivers import evdev
-from robot.drivers.evdev import AbsInfo
+from robot.devices.drivers import evdev
+from robot.devices.drivers.evdev import AbsInfo
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "evdev"
 ROOT = Path(__file__).resolve().parents[2]
@@ -155,7 +155,8 @@ def test_device_name_from_sysfs(tmp_path: Path) -> None:
 
 def test_driver_modules_do_not_import_inputs() -> None:
     code = (
-        "import sys, robot.drivers.gamepad, robot.drivers.evdev, robot.drivers.iw, robot.drivers.nmcli\n"
+        "import sys, robot.devices.drivers.gamepad, robot.devices.drivers.evdev\n"
+        "import robot.devices.drivers.iw, robot.devices.drivers.nmcli\n"
         "assert 'inputs' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

@@ -1,4 +1,5 @@
-"""robot/exploration.py on small hand-made occupancy grids: exact frontiers, clearance, reachability."""
+"""robot/features/exploration.py on small hand-made occupancy grids: exact frontiers, clearance,
+reachability."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import numpy as np
 import pytest
 
 from pipeline.grid import GridSpec, coverage_quality
-from robot.bounds import bounds_polygon
-from robot.exploration import (
+from robot.features.bounds import bounds_polygon
+from robot.features.exploration import (
     PlanGrid,
     astar,
     cell_targets,

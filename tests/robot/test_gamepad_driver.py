@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 
 from pipeline.errors import InputError
-from robot.clock import NS_PER_S, WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import NS_PER_S, WallClock
 from robot.devices import LinkState, TeleopEvent, TeleopState
-from robot.drivers import evdev
-from robot.drivers import gamepad as gamepad_module
-from robot.drivers.evdev import EV_ABS, EV_KEY, AbsInfo
-from robot.drivers.gamepad import PROFILES, Gamepad, code_tables, resolve_profile
+from robot.devices.drivers import evdev
+from robot.devices.drivers import gamepad as gamepad_module
+from robot.devices.drivers.evdev import EV_ABS, EV_KEY, AbsInfo
+from robot.devices.drivers.gamepad import PROFILES, Gamepad, code_tables, resolve_profile
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "evdev"
 ABS_X, ABS_Y, ABS_Z, ABS_RX = 0, 1, 2, 3

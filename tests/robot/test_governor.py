@@ -6,11 +6,11 @@ import dataclasses
 
 import pytest
 
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
+from robot.core.session import SurveySession
 from robot.devices import BssObservation, Twist, WifiScan
-from robot.governor import PRIOR_DWELL_S, SpeedGovernor, cap_twist, scan_dwell_s, speed_cap_mps
-from robot.session import SurveySession
+from robot.features.governor import PRIOR_DWELL_S, SpeedGovernor, cap_twist, scan_dwell_s, speed_cap_mps
 from robot.sim import SimRobot, default_world
 from tests.robot._session_fakes import ManualTeleop, SpyBase
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from robot.clock import SimClock, WallClock
+from robot.core.clock import SimClock, WallClock
 from robot.devices import LinkState
-from robot.doctor import FAIL, run_checks
-from robot.drivers.iw import IwScanner, RunResult, WifiScanError, parse_scan, parse_scan_text
+from robot.devices.doctor import FAIL, run_checks
+from robot.devices.drivers.iw import IwScanner, RunResult, WifiScanError, parse_scan, parse_scan_text
 from tests.robot.test_doctor_checks import Robot
 from tests.robot.test_iw_scanner import ScriptedRunner, config_for, fake_iw
 
@@ -128,8 +128,8 @@ class _FailingWifi:
 
 def test_session_log_says_why_the_scanner_failed_once_per_reason() -> None:
     from robot.config import Config
+    from robot.core.session import SurveySession
     from robot.devices import Devices, LinkStatus
-    from robot.session import SurveySession
     from tests.robot._session_fakes import SpyBase
 
     clock = SimClock()

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.errors import InputError
-from robot.drivers.iw import (
+from robot.devices.drivers.iw import (
     RunResult,
     classify_failure,
     parse_iw_dev,

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from robot.clock import WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import WallClock
 from robot.devices import LinkState, WifiScan
-from robot.drivers.iw import IwScanner, RunResult, WifiScanError
+from robot.devices.drivers.iw import IwScanner, RunResult, WifiScanError
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "iw"
 

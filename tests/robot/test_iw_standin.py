@@ -12,11 +12,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
 from robot.devices import Twist, WifiScan
-from robot.drivers.iw import IwScanner, WifiScanError, parse_iw_dev, parse_scan, unescape_ssid
-from robot.emulators.iw_standin import (
+from robot.devices.drivers.iw import IwScanner, WifiScanError, parse_iw_dev, parse_scan, unescape_ssid
+from robot.devices.emulators.iw_standin import (
     channel_of,
     escape_ssid,
     format_bss,
@@ -191,7 +191,7 @@ def test_format_and_args() -> None:
 
 
 def test_module_entry_talks_to_a_running_standin(running, capsys: pytest.CaptureFixture[str]) -> None:
-    from robot.emulators.iw_standin import main
+    from robot.devices.emulators.iw_standin import main
 
     _sim, _clock, _config, standin = running
     assert main([standin.socket_path, "dev"]) == 0

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from robot.clock import WallClock
 from robot.config import Config, replace_section
-from robot.drivers.iw import RunResult, WifiScanError
-from robot.drivers.nmcli import NmcliScanner, classify_failure, nmcli_command, parse_list, split_terse
+from robot.core.clock import WallClock
+from robot.devices.drivers.iw import RunResult, WifiScanError
+from robot.devices.drivers.nmcli import NmcliScanner, classify_failure, nmcli_command, parse_list, split_terse
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "nmcli"
 NOW = 1_700_000_000_000_000_000

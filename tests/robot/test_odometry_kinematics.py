@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from robot.config import RobotConfig
+from robot.core.kinematics import inverse
+from robot.core.odometry import WheelImuOdometry
 from robot.devices import EncoderReport, ImuReport
-from robot.kinematics import inverse
-from robot.odometry import WheelImuOdometry
 
 CFG = RobotConfig()
 PER_COUNT = math.pi * CFG.wheel_diameter_m / CFG.counts_per_rev

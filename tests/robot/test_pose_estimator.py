@@ -11,8 +11,8 @@ from pipeline.errors import InputError
 from pipeline.slam.se2 import compose, relative
 from pipeline.slam.synthetic import office_room, scan_at
 from robot.config import Config, replace_section
+from robot.core.pose import LIVE_MOTION_FILTER, ScanMatchEstimator, make_pose_estimator
 from robot.devices import LaserScanData, Pose2D, PoseEstimator
-from robot.pose import LIVE_MOTION_FILTER, ScanMatchEstimator, make_pose_estimator
 
 MOUNT = np.array([0.0435, 0.0, 0.0])
 BEAMS = 1600

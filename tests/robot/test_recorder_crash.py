@@ -15,7 +15,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline.schema import typestore
-from robot.recovery import recover_bag
+from robot.core.recovery import recover_bag
 from tests.shared_data import BAGS
 from tui.cli import main
 
@@ -27,9 +27,9 @@ WRITER = textwrap.dedent(
     """
     import sys, time
     import numpy as np
-    from robot import rosmsg
+    from robot.core import rosmsg
     from robot.devices import LaserScanData, Twist
-    from robot.recorder import BagRecorder
+    from robot.core.recorder import BagRecorder
     rec = BagRecorder(sys.argv[1], storage=sys.argv[2]).open()
     print("ready", flush=True)
     i = 0
@@ -109,8 +109,8 @@ def test_recover_a_ros2_recorded_bag_without_metadata(tmp_path: Path) -> None:
 SESSION = textwrap.dedent(
     """
     import sys, time
-    from robot.autopilot import Autopilot
-    from robot.clock import SimClock
+    from robot.features.autopilot import Autopilot
+    from robot.core.clock import SimClock
     from robot.config import Config, replace_section
     from robot.factory import build_session
     from robot.runner import RealtimeRunner

@@ -13,7 +13,8 @@ from rosbags.rosbag2 import Reader
 from ruamel.yaml import YAML
 
 from pipeline.schema import TOPICS, typestore
-from robot import rosmsg
+from robot.core import rosmsg
+from robot.core.recorder import BagRecorder
 from robot.devices import (
     BssObservation,
     GroundTruth,
@@ -24,7 +25,6 @@ from robot.devices import (
     Twist,
     WifiScan,
 )
-from robot.recorder import BagRecorder
 
 T0 = 1_704_067_200_000_000_000
 SCAN = WifiScan(

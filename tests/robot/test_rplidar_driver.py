@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from robot.clock import WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import WallClock
 from robot.devices import LaserScanData, LinkState
-from robot.drivers import rplidar_protocol as rp
-from robot.drivers.rplidar import RPLidar
-from robot.emulators.s2_emulator import S2Emulator
+from robot.devices.drivers import rplidar_protocol as rp
+from robot.devices.drivers.rplidar import RPLidar
+from robot.devices.emulators.s2_emulator import S2Emulator
 
 
 def config_for(port: str, mode: str = "DenseBoost") -> Config:

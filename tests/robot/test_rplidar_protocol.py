@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from robot.drivers import rplidar_protocol as rp
+from robot.devices.drivers import rplidar_protocol as rp
 
 
 def h(text: str) -> bytes:

@@ -7,12 +7,12 @@ import statistics
 import threading
 import time
 
-from robot.clock import WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import WallClock
+from robot.core.session import SurveySession
+from robot.core.teleop import KeyboardTeleop
 from robot.devices import Devices, Twist
 from robot.runner import MIN_WAKE_GAP_S, RealtimeRunner
-from robot.session import SurveySession
-from robot.teleop import KeyboardTeleop
 from tests.robot._session_fakes import SpyBase
 
 

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from robot.clock import SimClock
 from robot.config import Config, SafetyConfig, replace_section
+from robot.core.clock import SimClock
+from robot.core.safety import SafetySupervisor, clamp_twist
+from robot.core.session import SurveySession
 from robot.devices import TeleopEvent, TeleopState, Twist
 from robot.runner import RealtimeRunner, run_fast
-from robot.safety import SafetySupervisor, clamp_twist
-from robot.session import SurveySession
 from robot.sim import SimRobot, default_world
 from tests.robot._session_fakes import ManualTeleop, SpyBase
 
@@ -143,7 +143,7 @@ def test_close_sends_stop_last_and_is_idempotent(tmp_path: Path) -> None:
 
 def test_realtime_runner_keeps_ticking_without_the_ui_and_stops_on_stop() -> None:
     config = replace_section(Config(), "safety", command_rate_hz=50.0)
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
 
     clock = WallClock()
     spy = SpyBase()
@@ -171,7 +171,7 @@ def test_realtime_runner_keeps_ticking_without_the_ui_and_stops_on_stop() -> Non
 
 
 def test_watchdog_stops_the_base_when_ticks_stall() -> None:
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
     from robot.devices import Devices
 
     spy = SpyBase()
@@ -203,11 +203,11 @@ def test_watchdog_stops_the_base_when_ticks_stall() -> None:
 EXIT_SCRIPT = textwrap.dedent(
     """
     import os, signal, sys, time
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
     from robot.config import Config
     from robot.devices import Devices, Twist
-    from robot.safety import install_exit_stops
-    from robot.session import SurveySession
+    from robot.core.safety import install_exit_stops
+    from robot.core.session import SurveySession
 
     log = open(sys.argv[1], "w", buffering=1)
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.grid import GridSpec
-from robot.aggregates import LiveAggregates, channel_of, polygon_mask
+from robot.core.aggregates import LiveAggregates, channel_of, polygon_mask
 from robot.devices import BssObservation, Pose2D, WifiScan
 
 S = 1_000_000_000

@@ -13,10 +13,10 @@ from rosbags.rosbag2 import Reader
 from pipeline.errors import InputError
 from pipeline.export import export_bag
 from pipeline.schema import typestore
-from robot.autopilot import Autopilot
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
 from robot.factory import build_session
+from robot.features.autopilot import Autopilot
 from robot.runner import run_fast
 from tests.pipeline import bagfactory as bf
 

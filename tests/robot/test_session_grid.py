@@ -9,12 +9,12 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline.schema import typestore
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
+from robot.core.session import SurveySession
 from robot.devices import BssObservation, WifiScan
-from robot.gridmode import GridCollector, GridPlan
+from robot.features.gridmode import GridCollector, GridPlan
 from robot.runner import run_fast
-from robot.session import SurveySession
 from robot.sim import SimRobot, default_world
 from tests.robot._session_fakes import ManualTeleop
 

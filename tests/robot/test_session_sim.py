@@ -10,10 +10,10 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline.schema import TOPICS, typestore
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
+from robot.core.session import SurveySession
 from robot.runner import headless_survey, run_fast
-from robot.session import SurveySession
 from robot.sim import SimRobot, default_world
 from tests.robot._session_fakes import ManualTeleop
 

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import NS_PER_S, SimClock
 from robot.sim import SimRobot, default_world
 from robot.sim.scripted import drive, lawnmower
 

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section, tomllib
+from robot.core.clock import NS_PER_S, SimClock
 from robot.devices import LaserScanData, Twist
 from robot.sim import SimRobot, world_from_dict
 from robot.sim.dynamics import PERSON_SIDES, Door, Person

@@ -1,6 +1,6 @@
 """The fast paths of `simulate` (docs/sim-speed.md) against the straightforward ones.
 
-* CDR templates (robot/cdr.py, LaserScan included): byte for byte `serialize_cdr(robot.rosmsg.…)`
+* CDR templates (robot/core/cdr.py, LaserScan included): byte for byte `serialize_cdr(robot.core.rosmsg.…)`
   on random values;
 * the recorder's batched sqlite3 INSERTs: the same rows, counts and metadata as row by row;
 * a whole short headless survey (odometry pose: the simulator, the session and the bag without
@@ -22,10 +22,10 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline import schema
-from robot import cdr, rosmsg
 from robot.config import Config, replace_section
+from robot.core import cdr, rosmsg
+from robot.core.recorder import BagRecorder
 from robot.devices import GroundTruth, ImuReport, LaserScanData, Pose2D, Twist
-from robot.recorder import BagRecorder
 from robot.runner import headless_survey
 
 STORE = schema.typestore()
@@ -101,7 +101,7 @@ def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_batched_writes_store_what_row_by_row_writes_stored(tmp_path: Path, storage: str,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    import robot.recorder as recorder_mod
+    import robot.core.recorder as recorder_mod
 
     r = random.Random(3)
     odom, tf = cdr.odometry_encoder("odom", "base_link"), cdr.planar_tf_encoder("map", "odom")

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section, tomllib
+from robot.core.clock import NS_PER_S, SimClock
 from robot.devices import LaserScanData, Twist
 from robot.sim import SimRobot, default_world, world_from_dict
 from robot.sim.geometry import point_segment_distance

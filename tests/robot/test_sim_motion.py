@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from robot import kinematics
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section
+from robot.core import kinematics
+from robot.core.clock import NS_PER_S, SimClock
 from robot.devices import LinkState, Twist
 from robot.sim import SimRobot, default_world
 from robot.sim.motion import MotionParams, board_command

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from robot.clock import NS_PER_S, SimClock, WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import NS_PER_S, SimClock, WallClock
 from robot.devices import GroundTruth, LaserScanData, LinkState, SpeedReport, WifiScan
 from robot.sim import SimRobot, default_world
 

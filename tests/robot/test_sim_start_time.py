@@ -12,7 +12,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from pipeline.errors import InputError
-from robot.clock import NS_PER_S, ROS_TIME_MAX_S, parse_start_time
+from robot.core.clock import NS_PER_S, ROS_TIME_MAX_S, parse_start_time
 from tui.cli import main
 
 JAN_2024 = 1_704_067_200 * NS_PER_S
@@ -99,8 +99,8 @@ def _matched_track(base_ns: int) -> tuple[float, float, float]:
 
     from pipeline.slam.se2 import compose, relative
     from pipeline.slam.synthetic import office_room, scan_at
+    from robot.core.pose import ScanMatchEstimator
     from robot.devices import LaserScanData, Pose2D
-    from robot.pose import ScanMatchEstimator
 
     mount, beams = np.array([0.0435, 0.0, 0.0]), 720
     est = ScanMatchEstimator(laser_mount=Pose2D(*mount))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from robot.clock import NS_PER_S, SimClock
 from robot.config import Config, replace_section, tomllib
+from robot.core.clock import NS_PER_S, SimClock
 from robot.devices import Twist
 from robot.factory import load_sim_world
 from robot.runner import headless_survey

@@ -14,9 +14,9 @@ from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.prior_map import PriorMapGrid, grid_from_pixels
 from pipeline.slam.se2 import wrap
 from robot.devices import ZERO_TWIST, Pose2D
+from robot.features.sitelocalize import NUDGE_M, PROPOSED, TRACKING
 from robot.runner import run_fast
 from robot.sim import default_world
-from robot.sitelocalize import NUDGE_M, PROPOSED, TRACKING
 from tests.robot._site_fixtures import office_map, site_session
 
 S = 1_000_000_000

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.clock import SimClock
 from robot.config import Config, SafetyConfig, replace_section
+from robot.core.clock import SimClock
+from robot.core.session import SurveySession
 from robot.devices import Pose2D, Twist
-from robot.session import SurveySession
+from robot.features.supervision import AutonomySupervisor, distance_outside
 from robot.sim import SimRobot, default_world
-from robot.supervision import AutonomySupervisor, distance_outside
 from tests.robot._session_fakes import ManualTeleop, SpyBase
 
 S = 1_000_000_000

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from robot.config import TeleopConfig
+from robot.core.teleop import KeyboardTeleop, TeleopMux, caps_from_config, clamp_gear, twist_from_teleop
 from robot.devices import LinkState, LinkStatus, TeleopEvent, TeleopState, Twist
-from robot.teleop import KeyboardTeleop, TeleopMux, caps_from_config, clamp_gear, twist_from_teleop
 
 MS = 1_000_000
 
@@ -107,10 +107,10 @@ def test_mux_switches_pad_keyboard_with_a_stop_in_between() -> None:
 
 
 def test_session_reports_pad_switches_and_stops_on_pad_loss() -> None:
-    from robot.clock import SimClock
     from robot.config import Config
+    from robot.core.clock import SimClock
+    from robot.core.session import SurveySession
     from robot.devices import Devices
-    from robot.session import SurveySession
     from tests.robot._session_fakes import SpyBase
 
     class Quiet:

@@ -15,12 +15,12 @@ from pathlib import Path
 import pytest
 
 from pipeline.errors import InputError
-from robot.clock import WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import WallClock
 from robot.devices import EncoderReport, ImuReport, LinkState, SpeedReport, Twist
-from robot.drivers import x3_protocol as xp
-from robot.drivers.x3_board import X3Board, clamp_twist
-from robot.emulators.x3_emulator import X3Emulator
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.drivers.x3_board import X3Board, clamp_twist
+from robot.devices.emulators.x3_emulator import X3Emulator
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP = xp.encode_stop()
@@ -266,10 +266,10 @@ def test_unopenable_port_is_a_clear_input_error(tmp_path: Path) -> None:
 EXIT_SCRIPT = """
 import sys, time
 sys.path.insert(0, {root!r})
-from robot.clock import WallClock
+from robot.core.clock import WallClock
 from robot.config import Config, replace_section
 from robot.devices import Twist
-from robot.drivers.x3_board import X3Board
+from robot.devices.drivers.x3_board import X3Board
 cfg = replace_section(Config(), "robot", backend="x3", port={port!r})
 board = X3Board(cfg, WallClock()).open()
 board.send_velocity(Twist(0.3, 0.0, 0.0))

@@ -7,17 +7,17 @@ import time
 import pytest
 
 from pipeline.errors import InputError
-from robot.clock import WallClock
 from robot.config import Config, replace_section
+from robot.core.clock import WallClock
 from robot.devices import LinkState
-from robot.drivers import x3_protocol as xp
-from robot.drivers.build import build_real_devices
-from robot.drivers.iw import IwScanner
-from robot.drivers.nmcli import NmcliScanner
-from robot.drivers.rplidar import RPLidar
-from robot.drivers.x3_board import X3Board
-from robot.emulators.s2_emulator import S2Emulator
-from robot.emulators.x3_emulator import X3Emulator
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.drivers.build import build_real_devices
+from robot.devices.drivers.iw import IwScanner
+from robot.devices.drivers.nmcli import NmcliScanner
+from robot.devices.drivers.rplidar import RPLidar
+from robot.devices.drivers.x3_board import X3Board
+from robot.devices.emulators.s2_emulator import S2Emulator
+from robot.devices.emulators.x3_emulator import X3Emulator
 from robot.factory import build
 
 

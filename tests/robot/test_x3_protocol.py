@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robot.devices import AttitudeReport, EncoderReport, ImuReport, SpeedReport
-from robot.drivers import x3_protocol as xp
+from robot.devices.drivers import x3_protocol as xp
 
 
 def h(text: str) -> bytes:

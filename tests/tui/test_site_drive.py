@@ -15,9 +15,9 @@ from pipeline.slam.se2 import wrap
 from robot.config import replace_section
 from robot.devices import ZERO_TWIST
 from robot.factory import laser_mount
+from robot.features.sitelocalize import NUDGE_M, NUDGE_RAD, PROPOSED, TRACKING
+from robot.features.sitesession import open_site_floor
 from robot.sim import default_world
-from robot.sitelocalize import NUDGE_M, NUDGE_RAD, PROPOSED, TRACKING
-from robot.sitesession import open_site_floor
 from tests.robot._session_fakes import ManualTeleop
 from tests.robot._site_fixtures import office_map
 from tests.tui.conftest import advance, app_options, tui_config

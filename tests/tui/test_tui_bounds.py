@@ -12,8 +12,8 @@ import pytest
 from rich.text import Text
 
 from pipeline.bagread import open_bag, read_survey_events
-from robot.bounds import polygon_problem
-from robot.supervision import distance_outside
+from robot.features.bounds import polygon_problem
+from robot.features.supervision import distance_outside
 from tests.tui.conftest import advance
 from tui.render import MapScene, View, render_map
 from tui.screens.bounds import BoundsDraft, BoundsScreen

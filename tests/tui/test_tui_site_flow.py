@@ -26,7 +26,7 @@ from benchmarks.site_bench import put_into_site, simulate_sessions, site_origin,
 from pipeline import site as sitemod
 from robot.config import replace_section
 from robot.factory import laser_mount
-from robot.sitesession import open_site_floor
+from robot.features.sitesession import open_site_floor
 from tests.tui.conftest import advance, app_options, tui_config
 from tests.tui.test_app import drive_around
 from tui.app import build_backend, make_app

@@ -21,7 +21,7 @@ from pipeline import site as sitemod
 from pipeline.fingerprints import FingerprintTable, rows_path, sidecar_path, write_csv
 from robot.config import replace_section
 from robot.factory import laser_mount
-from robot.sitesession import open_site_floor
+from robot.features.sitesession import open_site_floor
 from tests.tui.conftest import app_options, tui_config
 from tests.tui.test_app import plain
 from tui import tasks
@@ -231,7 +231,7 @@ def test_site_floor_export_merges_a_session_that_recorded_the_floor_with_one_tha
     from pipeline.floors import FLOOR_KIND, floor_event_data
     from pipeline.schema import SURVEY_EVENT
     from pipeline.slam import tum
-    from robot.rosmsg import survey_event
+    from robot.core.rosmsg import survey_event
     from tests.pipeline import bagfactory as bf
     from tui.cli import main
 

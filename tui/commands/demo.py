@@ -29,7 +29,7 @@ from typing import Any
 
 from pipeline.errors import InputError
 from pipeline.outputs import guard_outputs, output_path
-from robot.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
+from robot.core.clock import SIM_EPOCH_NS, START_TIME_HELP, parse_start_time
 from tui.jsonout import print_json
 from tui.options import demo_duration, seed
 
@@ -108,7 +108,7 @@ def run_demo(out_dir: str | Path, duration_s: float = 320.0, seed: int = 1, fast
     from pipeline.train import TrainConfig
     from robot.config import Config, replace_section
     from robot.factory import load_sim_world
-    from robot.gridsurvey import GridTiming, run_grid_survey, timing_model_text
+    from robot.features.gridsurvey import GridTiming, run_grid_survey, timing_model_text
     from robot.runner import headless_survey
 
     if not (duration_s > 0 and math.isfinite(duration_s)):

@@ -23,7 +23,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from robot.doctor import FAIL, OK, SKIP, WARN, as_json, passed, run_checks
+    from robot.devices.doctor import FAIL, OK, SKIP, WARN, as_json, passed, run_checks
 
     marks = {OK: "ok  ", WARN: "warn", FAIL: "FAIL", SKIP: "skip"}
     config = load_config(getattr(args, "config", None))

@@ -2,7 +2,7 @@
 
 Drive the robot (simulated unless the config names a real one), record a survey, export and train
 with one key each. Every exit path stops the base and closes the bag: quitting, an exception, and
-SIGTERM/SIGHUP (the SSH session dropping) through `robot.safety.install_exit_stops`.
+SIGTERM/SIGHUP (the SSH session dropping) through `robot.core.safety.install_exit_stops`.
 """
 
 from __future__ import annotations
@@ -97,15 +97,15 @@ def config_for(args: argparse.Namespace) -> Config:
 
 
 def run(args: argparse.Namespace) -> int:
-    from robot.clock import SimClock
-    from robot.safety import install_exit_stops
+    from robot.core.clock import SimClock
+    from robot.core.safety import install_exit_stops
     from tui.app import AppOptions, build_backend, make_app
 
     config = config_for(args)
     site = None
     if getattr(args, "site", None) is not None:  # a bad site is one line before any terminal check
         from robot.factory import laser_mount
-        from robot.sitesession import open_site_floor
+        from robot.features.sitesession import open_site_floor
 
         site = open_site_floor(args.site, config.survey.floor, config, laser_mount())
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     try:
         app.run()
-    except SystemExit as exc:  # SIGHUP / SIGTERM (robot.safety): the terminal may be gone
+    except SystemExit as exc:  # SIGHUP / SIGTERM (robot.core.safety): the terminal may be gone
         code = exc.code if isinstance(exc.code, int) else 1
     finally:
         app.shutdown()  # bag closed, stop frame last (idempotent: waits for a signal's closer)

@@ -316,8 +316,8 @@ def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, t
 
         devices, sim = build(config)
     else:
-        from robot.clock import WallClock
-        from robot.drivers.build import build_scanner
+        from robot.core.clock import WallClock
+        from robot.devices.drivers.build import build_scanner
 
         devices, sim = Devices(None, None, build_scanner(config, WallClock()), None), None  # type: ignore[arg-type]
     scans: queue.Queue = queue.Queue()
@@ -367,8 +367,8 @@ def locate_live(localizer: Localizer, config: Any, count: int, realtime: bool, t
 
 
 def _sim_session(devices: Any, sim: Any, config: Any) -> Any:
-    from robot.autopilot import Autopilot
-    from robot.session import SurveySession
+    from robot.core.session import SurveySession
+    from robot.features.autopilot import Autopilot
 
     session = SurveySession(devices, sim.clock, config, initial_pose=sim.true_pose(),
                             survey_area=sim.world.survey_area)

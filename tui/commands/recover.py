@@ -32,7 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from robot.recovery import recover_bag  # rosbags: only when recovering
+    from robot.core.recovery import recover_bag  # rosbags: only when recovering
 
     try:
         report = recover_bag(args.bag, force=args.force)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from pipeline.outputs import guard_outputs, output_path
-from robot.clock import START_TIME_HELP, parse_start_time
 from robot.config import load_config, replace_section, rules
+from robot.core.clock import START_TIME_HELP, parse_start_time
 from tui.commands.drive import add_floor_options, apply_floor_options
 from tui.jsonout import print_json
 from tui.options import autopilot_bounds, non_negative_float, positive_float, seed, survey_duration
@@ -169,10 +169,10 @@ def utc_text(t_ns: int) -> str:
 
 
 def _emulated(args: argparse.Namespace, config, out: Path, progress) -> int:
-    """`--robot-emulated`: robot/emulators/harness.py's real-time survey through the real drivers."""
+    """`--robot-emulated`: robot/devices/emulators/harness.py's real-time survey through the real drivers."""
     from dataclasses import asdict
 
-    from robot.emulators.harness import emulated_survey
+    from robot.devices.emulators.harness import emulated_survey
 
     result = emulated_survey(config, args.duration, out, on_progress=progress)
     if progress is not None:

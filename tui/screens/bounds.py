@@ -27,7 +27,7 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Static
 
-from robot.bounds import polygon_problem
+from robot.features.bounds import polygon_problem
 from robot.sim.geometry import polygon_area
 
 Point = tuple[float, float]

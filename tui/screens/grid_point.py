@@ -29,7 +29,7 @@ class GridPointScreen(ModalScreen["Point | None"]):
     """The proposed grid point, arrows move it one grid step, enter/y takes it, esc/n cancels.
 
     Args:
-        plan: the `robot.gridmode.GridPlan` (its points are the only choices).
+        plan: the `robot.features.gridmode.GridPlan` (its points are the only choices).
         point: the proposed point (the plan point nearest the robot).
         scans: scans that will be taken at the point.
         pose_fn: the robot's current (x, y) in `map`, or None while unknown (polled at `refresh_hz`).

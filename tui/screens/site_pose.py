@@ -24,7 +24,7 @@ from textual.widgets import Static
 
 from pipeline.errors import InputError
 from robot.devices import Pose2D
-from robot.sitelocalize import CONFIDENT_SCORE, NUDGE_M, NUDGE_RAD
+from robot.features.sitelocalize import CONFIDENT_SCORE, NUDGE_M, NUDGE_RAD
 
 # key → (dx, dy) in nudge steps, map frame
 NUDGE_KEYS: dict[str, tuple[int, int]] = {"up": (0, 1), "down": (0, -1), "left": (-1, 0), "right": (1, 0)}
@@ -35,7 +35,7 @@ class SitePoseScreen(ModalScreen[Any]):
     """The proposed pose in the site map; arrows / [ ] nudge, tab alternative, enter confirms.
 
     Args:
-        estimator: the session's `robot.sitelocalize.SitePoseEstimator`.
+        estimator: the session's `robot.features.sitelocalize.SitePoseEstimator`.
         on_change: called after every change of the proposal (the map redraws the robot there).
         refresh_hz: how often the dialog looks for the search's answer.
     """

@@ -37,7 +37,7 @@ from tui.widgets.map_panel import MapPanel
 from tui.widgets.source_bar import SourceBar
 from tui.widgets.status_panel import StatusPanel
 
-# Textual key name → the teleop_twist_keyboard character `robot.teleop.KeyboardTeleop` knows
+# Textual key name → the teleop_twist_keyboard character `robot.core.teleop.KeyboardTeleop` knows
 # (u i o / j k l / m , . turn; Shift strafes). Arrows are aliases for i , j l and J L.
 DRIVE_KEYS: dict[str, str] = {
     "u": "u", "i": "i", "o": "o", "j": "j", "l": "l", "m": "m", "comma": ",", "full_stop": ".",
@@ -57,7 +57,7 @@ def _drive_bindings() -> list[Binding]:
 
 
 def ap_row_view(row: Any) -> APRowView:
-    """One of `aggregates.ap_rows()` (`robot.aggregates.ApRow`) as the table shows it."""
+    """One of `aggregates.ap_rows()` (`robot.core.aggregates.ApRow`) as the table shows it."""
     return APRowView(bssid=row.bssid, ssid=row.ssid or "", channel=int(row.channel), seen=int(row.times_seen),
                      last_rssi=float(row.last_rssi), mean_rssi=float(row.mean_rssi))
 
@@ -293,7 +293,7 @@ class SurveyScreen(Screen[None]):
     def build_scene(self, stats: Any, bssid: str | None) -> MapScene:
         """The map scene from the session's aggregates and the plan/lidar occupancy."""
         agg = self.session.aggregates
-        coverage = agg.coverage()  # robot.aggregates.Coverage: spec, counts, inside
+        coverage = agg.coverage()  # robot.core.aggregates.Coverage: spec, counts, inside
         spec, counts, area = coverage.spec, coverage.counts, coverage.inside
         heat = hr = None
         if bssid is not None and self.query_one(MapPanel).map_layer == "heatmap":
@@ -389,7 +389,7 @@ class SurveyScreen(Screen[None]):
         if self.autopilot:
             self._manual("autopilot off: keyboard/gamepad in control")
             return
-        from robot.autopilot import Autopilot
+        from robot.features.autopilot import Autopilot
 
         self.session.set_presence_pad(getattr(self.backend.teleop, "gamepad", None))
         self._pilot = Autopilot.for_session(self.session, getattr(self.session, "autopilot_bounds", None))
@@ -714,7 +714,7 @@ class SurveyScreen(Screen[None]):
         """Enter/leave ground-truth grid mode; leaving writes the grid JSON of the points taken."""
         if not self.grid_mode:
             progress = self.session.stats().grid or self.session.start_grid()
-            from robot.gridmode import GridPlan
+            from robot.features.gridmode import GridPlan
 
             self.grid_plan = GridPlan(progress.spacing, self.session.survey_area, self.session.free_floor)
             self.grid_mode = True

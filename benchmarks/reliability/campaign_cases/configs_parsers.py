@@ -139,7 +139,7 @@ def _known_capture(ws: Workspace) -> tuple[str, int]:
     import pandas as pd
 
     from robot.devices import BssObservation
-    from robot.emulators.iw_standin import format_bss
+    from robot.devices.emulators.iw_standin import format_bss
 
     table = pd.read_csv(ws.csv)
     row = table.iloc[len(table) // 2]

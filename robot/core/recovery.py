@@ -21,7 +21,7 @@ byte-identical. What is damaged, and what is done about it:
   statistics, summary, footer); the original is kept as `<file>.crashed`. Messages known lost
   (counted from the message indexes of unreadable chunks) are reported.
 
-`robot/recorder.py` writes bags; this module only reads and repairs them (docs/recording.md).
+`robot/core/recorder.py` writes bags; this module only reads and repairs them (docs/recording.md).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pipeline import schema
 from pipeline.errors import BagError
 from pipeline.mcapscan import McapScan, NotMcap, scan_mcap
 from pipeline.sqlitelog import JOURNAL, WAL, applied_copy, message_count, pending_log
-from robot.recorder import DEFAULT_VERSION, fsync_dir
+from robot.core.recorder import DEFAULT_VERSION, fsync_dir
 
 OUR_DISTRO = "rosbags"  # what rosbags (and so our recorder) writes as ros_distro / schema distro
 _V9_QOS = re.compile(r"history:\s*[a-z_]+")  # version 9 writes QoS policies by name, earlier ones as numbers

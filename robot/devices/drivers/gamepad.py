@@ -39,11 +39,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.errors import InputError
-from robot.clock import NS_PER_S, Clock
 from robot.config import Config
+from robot.core.clock import NS_PER_S, Clock
 from robot.devices import LinkState, LinkStatus, TeleopEvent, TeleopState
-from robot.drivers import evdev
-from robot.drivers.evdev import AbsInfo
+from robot.devices.drivers import evdev
+from robot.devices.drivers.evdev import AbsInfo
 
 log = logging.getLogger(__name__)
 

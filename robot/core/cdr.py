@@ -2,11 +2,11 @@
 
 /sim/ground_truth (100 Hz), /odom, /tf, /survey/pose, /imu/data_raw (25 Hz each) and /cmd_vel
 (20 Hz) have a layout fixed by their frame names: only the stamp and a few doubles change from
-one message to the next. Building the rosbags message objects (`robot.rosmsg`) and serializing
+one message to the next. Building the rosbags message objects (`robot.core.rosmsg`) and serializing
 them (`Typestore.serialize_cdr`) cost ≈ 60 µs a message; here each encoder copies a template
 serialized once by rosbags itself (so every constant byte, the frame strings and covariances
 included, is rosbags' own) and packs the variable fields at their offsets (≈ 3 µs).
-`tests/robot/test_cdr.py` checks every encoder against `serialize_cdr(robot.rosmsg.…)`, byte for
+`tests/robot/test_cdr.py` checks every encoder against `serialize_cdr(robot.core.rosmsg.…)`, byte for
 byte, on random values.
 
 CDR (little endian): a 4-byte encapsulation header, then the fields, each aligned to its size
@@ -22,7 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 from pipeline import schema
-from robot import rosmsg
+from robot.core import rosmsg
 from robot.devices import GroundTruth, ImuReport, LaserScanData, Pose2D, Twist
 
 NS_PER_S = 1_000_000_000

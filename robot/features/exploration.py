@@ -30,7 +30,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from pipeline.grid import GridSpec
-from robot.aggregates import polygon_mask
+from robot.core.aggregates import polygon_mask
 
 Point = tuple[float, float]
 Cell = tuple[int, int]  # (ix, iy)

@@ -2,7 +2,7 @@
 
 Why: the vendor constants disagree (docs/x3-board.md): the firmware says a 65 mm wheel and 1320
 counts per revolution, the URDF's axle height implies a smaller wheel, and a third-party driver
-uses 1040 counts and encoder order [0, 2, 1, 3]. Odometry (robot/odometry.py) needs the right
+uses 1040 counts and encoder order [0, 2, 1, 3]. Odometry (robot/core/odometry.py) needs the right
 metres per count, spacing (APB) and encoder order, so measure them:
 
 1. straight run: drive forward a distance measured with a tape → metres per count → the corrected
@@ -121,7 +121,7 @@ def detect_encoder_order(
     """Which report slot holds which wheel, from a strafe to the left and a counter-clockwise spin.
 
     Every wheel has its own sign pair (strafe, spin): M1 (−,−), M2 (+,−), M3 (+,+), M4 (−,+).
-    Returns `encoder_order` as robot/odometry.py uses it: order[k] = the slot of wheel M(k+1).
+    Returns `encoder_order` as robot/core/odometry.py uses it: order[k] = the slot of wheel M(k+1).
 
     Raises:
         InputError: the sign pairs do not identify four distinct wheels (a wheel did not turn,

@@ -1,7 +1,7 @@
 """A live session on one floor of a site (`drive --site DIR --floor F`).
 
 `open_site_floor` opens the site and the floor's saved map: with a map, the session's pose
-estimator is a `robot.sitelocalize.SitePoseEstimator` on it (global localization at start, the
+estimator is a `robot.features.sitelocalize.SitePoseEstimator` on it (global localization at start, the
 operator's confirmation, tracking in the site frame); without one (the floor's first session)
 the ordinary live estimator runs and its frame becomes the site frame. Each bag the session
 closes is registered with the site (`register_bag`): copied into the floor's sessions/ with its
@@ -139,7 +139,7 @@ def open_site_floor(site_dir: str | Path, floor: int | None, config: Config,
     from pipeline import site as sitemod
     from pipeline.slam.mapio import read_map
     from pipeline.slam.prior_map import grid_from_pixels
-    from robot.sitelocalize import SitePoseEstimator
+    from robot.features.sitelocalize import SitePoseEstimator
 
     if floor is None:
         raise InputError("--site needs the floor: give --floor F (or set [survey] floor)")

@@ -13,7 +13,7 @@ the bytes on an unbounded queue: callbacks never wait for the disk, and no messa
 * MCAP: rosbags closes a chunk only every 1 MiB; the writer closes the chunk and flushes + fsyncs
   every period, so a crash loses at most the last period and the footer/summary.
 
-Either way a crash leaves no `metadata.yaml`: `robot.recovery.recover_bag` rebuilds it (and, for
+Either way a crash leaves no `metadata.yaml`: `robot.core.recovery.recover_bag` rebuilds it (and, for
 MCAP, rewrites the file with a proper summary). See docs/recording.md for the why.
 """
 

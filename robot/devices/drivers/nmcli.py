@@ -14,10 +14,10 @@ from collections.abc import Collection
 from pathlib import Path
 
 from pipeline.text import surrogates_to_escapes
-from robot.clock import Clock
 from robot.config import Config
+from robot.core.clock import Clock
 from robot.devices import BssObservation, WifiScan
-from robot.drivers.iw import (
+from robot.devices.drivers.iw import (
     PeriodicScanner,
     Runner,
     RunResult,

@@ -9,7 +9,7 @@ Safety (DESIGN.md "Safety"; the firmware keeps the last velocity forever, resear
   thread, interpreter exit (a `weakref.finalize` registered with atexit), and a port that returns
   after vanishing gets a stop before anything else.
 
-The port is opened with `serial.serial_for_url`, so tests use a pty (robot/emulators) or `loop://`.
+The port is opened with `serial.serial_for_url`, so tests use a pty (robot/devices/emulators) or `loop://`.
 Unlike the vendor library, nothing is sent on open except auto-report on, a stop and two data
 requests (no "bus-servo torque on").
 """
@@ -27,11 +27,11 @@ from collections.abc import Callable
 from typing import Any
 
 from pipeline.errors import InputError
-from robot.clock import Clock
 from robot.config import Config
+from robot.core.clock import Clock
 from robot.devices import BoardReport, ImuReport, LinkState, LinkStatus, Twist
-from robot.drivers import x3_protocol as xp
-from robot.drivers.serial_link import error_line, reopen_after
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.drivers.serial_link import error_line, reopen_after
 
 log = logging.getLogger(__name__)
 

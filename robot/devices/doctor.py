@@ -2,7 +2,7 @@
 
 Every check reads the system through a `System` (paths of /dev, /sys, /proc, how to run a command,
 who we are), so tests point it at a fake tree; the board and lidar probes use the real drivers
-(robot/drivers/x3_board.py, rplidar.py) and are injectable too. Statuses: "ok", "warn" (works, but
+(robot/devices/drivers/x3_board.py, rplidar.py) and are injectable too. Statuses: "ok", "warn" (works, but
 look), "fail" (fix before driving), "skip" (not applicable to this config). Nothing here moves the
 robot: the board probe sends only the driver's stop frame, version and car-type requests.
 """
@@ -22,8 +22,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from robot.config import Config, replace_section
-from robot.drivers import evdev
-from robot.drivers.iw import Runner, detect_interface, run_command
+from robot.devices.drivers import evdev
+from robot.devices.drivers.iw import Runner, detect_interface, run_command
 
 OK, WARN, FAIL, SKIP = "ok", "warn", "fail", "skip"
 CH340 = ("1a86", "7523")  # QinHeng CH340: the X3 expansion board
@@ -84,11 +84,11 @@ def _user_name() -> str:
 def probe_board(config: Config) -> BoardProbe:
     """Open the X3 with D1's driver, read version and car type, close (sends a stop frame)."""
     try:
-        from robot.drivers.x3_board import X3Board
-        from robot.drivers.x3_protocol import CAR_TYPE_NAMES
+        from robot.devices.drivers.x3_board import X3Board
+        from robot.devices.drivers.x3_protocol import CAR_TYPE_NAMES
     except ImportError:  # pragma: no cover - the driver ships with the package
         return BoardProbe(None, None, "X3 driver not available")
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
 
     board = X3Board(config, WallClock(), check_car_type=False, handshake_timeout_s=1.5)
     try:
@@ -106,10 +106,10 @@ def probe_board(config: Config) -> BoardProbe:
 def probe_lidar(config: Config) -> LidarProbe:
     """Open the RPLIDAR with D1's driver, read health/info/modes, stop it again."""
     try:
-        from robot.drivers.rplidar import RPLidar
+        from robot.devices.drivers.rplidar import RPLidar
     except ImportError:  # pragma: no cover
         return LidarProbe(None, "lidar driver not available")
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
 
     lidar = RPLidar(config, WallClock())
     try:
@@ -476,9 +476,9 @@ def check_wifi(config: Config, system: System) -> list[Check]:
 
 def trial_scan(config: Config, system: System, iface: str, backend: str) -> Check:
     """One real scan with the survey's own scanner: the proof that permissions and the card work."""
-    from robot.clock import WallClock
-    from robot.drivers.iw import IwScanner, WifiScanError
-    from robot.drivers.nmcli import NmcliScanner
+    from robot.core.clock import WallClock
+    from robot.devices.drivers.iw import IwScanner, WifiScanError
+    from robot.devices.drivers.nmcli import NmcliScanner
 
     net = system.sys / "class" / "net"
     cfg = replace_section(config, "wifi", iface=iface)

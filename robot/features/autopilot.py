@@ -5,13 +5,13 @@ occupancy map (the pose estimator's live map, a saved map, or — odometry only 
 itself from the scans), and the WiFi scans counted per coverage cell. It never sees the
 simulator's world (tests/robot/test_autopilot_sensing.py proves it).
 
-Once a second (`REPLAN_S`) it classifies the map on its 5 cm grid (robot/exploration.py):
+Once a second (`REPLAN_S`) it classifies the map on its 5 cm grid (robot/features/exploration.py):
 walls and everything outside the bounds inflated by the robot radius + `margin_m`, then
 
 1. explore: while a frontier (known free next to unknown, inside the bounds) is reachable, drive
    to the nearest standpoint that sees it; a frontier that cannot be reached, or that stays one
    after the robot stood there, is dropped and reported;
-2. cover: a travelling-salesman tour (robot/exploration.py `cover_route`) through the reachable
+2. cover: a travelling-salesman tour (robot/features/exploration.py `cover_route`) through the reachable
    coverage cells (`survey.cell_size_m`) still short of `survey.samples_per_cell` scans, driven at
    the speed that gives a cell its missing scans while the robot crosses it (what is left of the
    cell along the route / (missing × scan period), at most `survey.survey_speed`), standing for
@@ -44,10 +44,10 @@ import numpy as np
 from pipeline.grid import GridSpec
 from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.scan import scan_points
-from robot.bounds import bounds_polygon
 from robot.config import Config
 from robot.devices import LaserScanData, LinkState, LinkStatus, Pose2D, TeleopEvent, TeleopState
-from robot.exploration import (
+from robot.features.bounds import bounds_polygon
+from robot.features.exploration import (
     Cell,
     MapView,
     PlanGrid,
@@ -62,7 +62,7 @@ from robot.exploration import (
 )
 
 if TYPE_CHECKING:
-    from robot.supervision import ReturnHome
+    from robot.features.supervision import ReturnHome
 
 NS_PER_S = 1_000_000_000
 ROBOT_RADIUS_M = 0.17  # X3 chassis half-diagonal (≈ 0.30 × 0.23 m body), for inflation
@@ -98,7 +98,7 @@ class Sensing:
             matcher's; None: the autopilot maps the scans itself at the estimated pose.
         counts: WiFi scans per coverage cell (spec, (ny, nx) counts); None: no coverage phase.
         return_home: (path home m, speed m/s) → the supervisor's battery verdict
-            (`robot.supervision.AutonomySupervisor.should_return_home`); None: no return home.
+            (`robot.features.supervision.AutonomySupervisor.should_return_home`); None: no return home.
         home: the pose the autopilot was started at (None until it is known).
     """
 

@@ -26,8 +26,8 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from pipeline.text import sanitize_for_terminal
-from robot.clock import NS_PER_S, Clock
 from robot.config import IFACE_PATTERN, Config
+from robot.core.clock import NS_PER_S, Clock
 from robot.devices import BssObservation, LinkState, LinkStatus, WifiScan
 
 NS_PER_MS = 1_000_000

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.config import RobotConfig
+from robot.core.kinematics import counts_to_metres, forward
 from robot.devices import EncoderReport, ImuReport, Pose2D, Twist
-from robot.kinematics import counts_to_metres, forward
 
 NS_PER_S = 1_000_000_000
 _INT32 = 2**32

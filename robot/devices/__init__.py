@@ -1,6 +1,6 @@
 """Device interfaces and the data they deliver.
 
-Every device is a small typed Protocol with a real implementation (robot/drivers) and a simulated
+Every device is a small typed Protocol with a real implementation (robot/devices/drivers) and a simulated
 one (robot/sim). Streaming devices push data to callbacks from their own thread (real drivers) or
 from the simulator's step (simulated); the session never constructs hardware itself.
 All stamps are integer ns from the session's Clock. Units are SI; frames follow REP-103.

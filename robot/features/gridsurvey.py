@@ -2,7 +2,7 @@
 
 In the simulator, the robot is driven to every point of a regular grid (0.99 m and 0.66 m in the
 paper: three and two 0.33 m floor tiles) over the room's free floor, stops, and takes N WiFi
-scans there; the scans are stored as the paper's grid JSON (robot/gridmode.py's shape).
+scans there; the scans are stored as the paper's grid JSON (robot/features/gridmode.py's shape).
 
 Timing model (all of it is simulated time on the simulator's clock, so it is measured, not
 added up):
@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from robot.autopilot import PurePursuit
-from robot.clock import SimClock
 from robot.config import Config, replace_section
+from robot.core.clock import SimClock
 from robot.devices import Twist, WifiScan
-from robot.exploration import PlanGrid, astar
-from robot.gridmode import GridCollector, GridPlan
+from robot.features.autopilot import PurePursuit
+from robot.features.exploration import PlanGrid, astar
+from robot.features.gridmode import GridCollector, GridPlan
 from robot.sim.motion import ROBOT_RADIUS_M
 
 NS_PER_S = 1_000_000_000
@@ -53,7 +53,7 @@ def build_plan_grid(world: Any, clearance: float, res: float = 0.05) -> PlanGrid
     """Free cells of the survey area's bounding box on the world's true map: inside the area,
     `clearance` from walls and furniture (the grid operator knows the room)."""
     from pipeline.grid import GridSpec
-    from robot.aggregates import polygon_mask
+    from robot.core.aggregates import polygon_mask
 
     poly = np.asarray(world.survey_area, dtype=float)
     spec = GridSpec.from_bounds(*poly.min(axis=0), *poly.max(axis=0), cell=res)
@@ -76,7 +76,7 @@ class GridSurveyResult:
     """A finished grid survey: the paper-shaped JSON records and where the time went."""
 
     spacing: float
-    records: list[dict]  # paper grid JSON (see robot/gridmode.py)
+    records: list[dict]  # paper grid JSON (see robot/features/gridmode.py)
     time_s: float  # total simulated survey time (first drive start → last scan)
     drive_s: float
     operator_s: float

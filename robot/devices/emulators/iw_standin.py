@@ -1,6 +1,6 @@
 """An `iw` stand-in: an executable that prints real `iw` scan output made by the simulator's radio.
 
-The real `robot.drivers.iw.IwScanner` runs it as a subprocess exactly as it runs `/usr/sbin/iw`,
+The real `robot.devices.drivers.iw.IwScanner` runs it as a subprocess exactly as it runs `/usr/sbin/iw`,
 so its command line, parser, stale-entry filter and error handling are exercised end to end
 against the simulator:
 
@@ -172,7 +172,7 @@ def client_script(socket_path: str, python: str = sys.executable) -> str:
     """The executable `iw` stand-in: `client_main` plus its call, for `python -I -S`."""
     return (
         f"#!{python} -IS\n"
-        '"""iw stand-in (wifi-survey robot/emulators/iw_standin.py): answers come from the simulator."""\n'
+        '"""iw stand-in (wifi-survey robot/devices/emulators/iw_standin.py): answers from the simulator."""\n'
         "import sys\n\n\n"
         f"{inspect.getsource(client_main)}\n\n"
         f"sys.exit(client_main({socket_path!r}, sys.argv[1:]))\n"
@@ -352,10 +352,10 @@ def start_iw_standin(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m robot.emulators.iw_standin SOCKET IW-ARGS…`: talk to a running stand-in by hand."""
+    """`python -m robot.devices.emulators.iw_standin SOCKET IW-ARGS…`: talk to a running stand-in by hand."""
     args = sys.argv[1:] if argv is None else argv
     if not args:
-        sys.stderr.write("usage: python -m robot.emulators.iw_standin SOCKET [iw arguments]\n")
+        sys.stderr.write("usage: python -m robot.devices.emulators.iw_standin SOCKET [iw arguments]\n")
         return 2
     return client_main(args[0], args[1:])
 

@@ -18,11 +18,11 @@ from collections.abc import Callable
 from typing import Any
 
 from pipeline.errors import InputError
-from robot.clock import Clock
 from robot.config import Config
+from robot.core.clock import Clock
 from robot.devices import LaserScanData, LinkState, LinkStatus
-from robot.drivers import rplidar_protocol as rp
-from robot.drivers.serial_link import error_line, reopen_after
+from robot.devices.drivers import rplidar_protocol as rp
+from robot.devices.drivers.serial_link import error_line, reopen_after
 
 log = logging.getLogger(__name__)
 

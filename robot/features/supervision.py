@@ -1,7 +1,7 @@
 """Supervised autonomy: the autopilot drives only while an operator is present and nothing is wrong.
 
 `AutonomySupervisor` is consulted on every control tick while an autonomous source (the
-autopilot) drives (`robot.session.SurveySession.control_tick`). The first rule broken names the
+autopilot) drives (`robot.core.session.SurveySession.control_tick`). The first rule broken names the
 stop, in this order:
 
 * presence (armed by a UI with an operator, `arm_operator`): the pad's presence button held, or
@@ -21,7 +21,7 @@ stop, in this order:
 * bounds: the pose more than `safety.bounds_margin_m` outside the operator's bounds polygon.
 
 A stop is a *hold*: it latches until `resume` (an explicit operator key, never the next presence
-ping). SSH drops and closed terminals end the process; `robot.safety.install_exit_stops` stops
+ping). SSH drops and closed terminals end the process; `robot.core.safety.install_exit_stops` stops
 the robot on that path. `should_return_home` is the battery-aware hook the autopilot calls.
 """
 
@@ -37,7 +37,7 @@ import numpy as np
 
 from robot.config import SafetyConfig
 from robot.devices import Pose2D, Twist
-from robot.gridmode import point_in_polygon
+from robot.features.gridmode import point_in_polygon
 
 NS_PER_S = 1_000_000_000
 BATTERY_MEAN_S = 0.2  # low-battery rule: mean over this long (5 reports at 25 Hz)

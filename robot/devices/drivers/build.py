@@ -4,7 +4,7 @@
 
 [robot] backend "x3" opens the board on [robot] port; [lidar] backend "rplidar" opens the S2 on
 [lidar] port ("none": no lidar); [wifi] backend "iw" / "nmcli" picks the scanner from
-robot/drivers/iw.py / nmcli.py. Everything that was opened is closed again (the board gets its stop
+robot/devices/drivers/iw.py / nmcli.py. Everything that was opened is closed again (the board gets its stop
 frame) when a later device fails, so a half-built robot never keeps a port or a velocity.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import contextlib
 
 from pipeline.errors import InputError
-from robot.clock import Clock
 from robot.config import Config
+from robot.core.clock import Clock
 from robot.devices import Devices, Lidar, WifiScanner
 
 ROBOT_BACKENDS = ("x3",)
@@ -30,11 +30,11 @@ def build_scanner(config: Config, clock: Clock) -> WifiScanner:
     """
     backend = config.wifi.backend
     if backend == "iw":
-        from robot.drivers.iw import IwScanner
+        from robot.devices.drivers.iw import IwScanner
 
         return IwScanner(config, clock)
     if backend == "nmcli":
-        from robot.drivers.nmcli import NmcliScanner
+        from robot.devices.drivers.nmcli import NmcliScanner
 
         return NmcliScanner(config, clock)
     if backend == "sim":
@@ -48,7 +48,7 @@ def build_lidar(config: Config, clock: Clock) -> Lidar | None:
     if backend == "none":
         return None
     if backend == "rplidar":
-        from robot.drivers.rplidar import RPLidar
+        from robot.devices.drivers.rplidar import RPLidar
 
         return RPLidar(config, clock).open()
     if backend == "sim":
@@ -73,7 +73,7 @@ def build_real_devices(config: Config, clock: Clock, *, wifi: WifiScanner | None
         raise InputError(
             f"[robot] backend: expected sim or {', '.join(ROBOT_BACKENDS)}, got {config.robot.backend!r}"
         )
-    from robot.drivers.x3_board import X3Board
+    from robot.devices.drivers.x3_board import X3Board
 
     board = X3Board(config, clock).open()
     lidar: Lidar | None = None

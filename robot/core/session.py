@@ -29,10 +29,14 @@ from pipeline import schema
 from pipeline.errors import InputError
 from pipeline.floors import FLOOR_KIND, floor_event_data, floor_setting
 from pipeline.grid import CoverageQuality, GridSpec
-from robot import cdr, rosmsg
-from robot.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
-from robot.clock import Clock
 from robot.config import Config
+from robot.core import cdr, rosmsg
+from robot.core.aggregates import FloorAggregates, FloorKey, LiveAggregates, polygon_mask
+from robot.core.clock import Clock
+from robot.core.odometry import OdomSample, WheelImuOdometry, wrap_angle
+from robot.core.recorder import BagRecorder
+from robot.core.safety import SafetyDecision, SafetySupervisor
+from robot.core.teleop import caps_from_config, clamp_gear, twist_from_teleop
 from robot.devices import (
     ZERO_TWIST,
     Devices,
@@ -51,19 +55,15 @@ from robot.devices import (
     Twist,
     WifiScan,
 )
-from robot.governor import GovernorState, SpeedGovernor
-from robot.gridmode import GridCollector, GridPlan, GridProgress, event_data
-from robot.odometry import OdomSample, WheelImuOdometry, wrap_angle
-from robot.recorder import BagRecorder
-from robot.safety import SafetyDecision, SafetySupervisor
-from robot.supervision import AutonomySupervisor
-from robot.teleop import caps_from_config, clamp_gear, twist_from_teleop
+from robot.features.governor import GovernorState, SpeedGovernor
+from robot.features.gridmode import GridCollector, GridPlan, GridProgress, event_data
+from robot.features.supervision import AutonomySupervisor
 
 NS_PER_S = 1_000_000_000
 _POSE_HISTORY_S = 60.0
 _BATTERY_PERIOD_NS = NS_PER_S  # /battery at 1 Hz (the board reports 25 Hz)
 _DRIFT_PERIOD_NS = NS_PER_S // 10  # drift against ground truth is sampled at 10 Hz
-# The sensor-rate topics' bytes straight from templates (robot/cdr.py: the same bytes as rosmsg)
+# The sensor-rate topics' bytes straight from templates (robot/core/cdr.py: the same bytes as rosmsg)
 _ODOM_CDR = cdr.odometry_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
 _ODOM_TF_CDR = cdr.planar_tf_encoder(schema.ODOM_FRAME, schema.BASE_FRAME)
 _MAP_TF_CDR = cdr.planar_tf_encoder(schema.MAP_FRAME, schema.ODOM_FRAME)
@@ -124,8 +124,8 @@ class SessionStats:
     building: str | None = None
     floors_surveyed: int = 0  # floors with scans in this recording (or session), the current one included
     scans_all_floors: int = 0
-    governor: GovernorState | None = None  # the speed governor (robot/governor.py)
-    autonomy_hold: str = ""  # why the autopilot was stopped ("" = not held; robot/supervision.py)
+    governor: GovernorState | None = None  # the speed governor (robot/features/governor.py)
+    autonomy_hold: str = ""  # why the autopilot was stopped ("" = not held; robot/features/supervision.py)
     presence_left_s: float | None = None  # until the presence key is due (autopilot with an operator)
     autonomous: bool = False  # an autonomous source (the autopilot) is driving
     coverage: CoverageQuality | None = None  # scans per surveyable cell against [survey] samples_per_cell
@@ -155,8 +155,8 @@ class SensingFeed:
         return agg.spec, agg.coverage().counts
 
     def sensing(self) -> Any:
-        """A `robot.autopilot.Sensing` over this feed."""
-        from robot.autopilot import Sensing
+        """A `robot.features.autopilot.Sensing` over this feed."""
+        from robot.features.autopilot import Sensing
 
         occupancy = getattr(self.estimator, "occupancy", None)
         sup = self.supervision
@@ -289,7 +289,7 @@ class SurveySession:
 
     @property
     def aggregates(self) -> LiveAggregates:
-        """The current floor's live aggregates (robot.aggregates.LiveAggregates)."""
+        """The current floor's live aggregates (robot.core.aggregates.LiveAggregates)."""
         return self._aggregates
 
     @aggregates.setter
@@ -298,7 +298,7 @@ class SurveySession:
         self.feed.aggregates = agg
 
     def sensing(self) -> Any:
-        """What the autopilot may know (`robot.autopilot.Sensing`): pose, lidar, map, scan counts."""
+        """What the autopilot may know (`robot.features.autopilot.Sensing`): pose, lidar, map, scan counts."""
         return self.feed.sensing()
 
     # ------------------------------------------------------------ helpers
@@ -331,7 +331,7 @@ class SurveySession:
     def _record(self, topic: str, t_ns: int, msg_factory: Callable[[], Any],
                 serialized: bool = False) -> None:
         """Queue the message `msg_factory()` builds, while recording (`serialized`: it returns CDR
-        bytes, robot/cdr.py's templates)."""
+        bytes, robot/core/cdr.py's templates)."""
         rec = self._recorder
         if rec is None:
             return
@@ -453,7 +453,7 @@ class SurveySession:
         return mode == "always" or (mode == "recording" and self.recording)
 
     def _supervise(self, now: int) -> None:
-        """The autopilot's stop rules (robot/supervision.py); a broken one holds it until resumed."""
+        """The autopilot's stop rules (robot/features/supervision.py); a broken one holds it until resumed."""
         sup = self.supervision
         pad = self._presence_pad
         if pad is not None:
@@ -799,7 +799,7 @@ class SurveySession:
         return None if self._grid is None else self._grid.progress()
 
     def write_grid_json(self, path: str | Path) -> Path:
-        """Write the collected grid points in the paper's JSON shape (robot/gridmode.py)."""
+        """Write the collected grid points in the paper's JSON shape (robot/features/gridmode.py)."""
         if self._grid is None:
             raise InputError("grid mode was not started")
         return self._grid.write_json(path)

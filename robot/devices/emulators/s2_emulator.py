@@ -1,4 +1,4 @@
-"""An RPLIDAR S2 on a pseudo-terminal, speaking the real protocol (robot/drivers/rplidar_protocol.py).
+"""An RPLIDAR S2 on a pseudo-terminal, speaking the real protocol (robot/devices/drivers/rplidar_protocol.py).
 
 It answers STOP, RESET, GET_HEALTH, GET_INFO and GET_LIDAR_CONF (two modes: Standard → 5-byte
 nodes, DenseBoost → dense capsules, the typical one), and while scanning streams one revolution
@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 from robot.devices import LaserScanData
-from robot.drivers import rplidar_protocol as rp
-from robot.emulators._pty import PtyDevice
+from robot.devices.drivers import rplidar_protocol as rp
+from robot.devices.emulators._pty import PtyDevice
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,5 @@
-"""An X3 expansion board on a pseudo-terminal, speaking the real protocol (robot/drivers/x3_protocol.py).
+"""An X3 expansion board on a pseudo-terminal, speaking the real protocol
+(robot/devices/drivers/x3_protocol.py).
 
 It parses host frames like the firmware (one receive state machine, frames longer than 19 bytes
 dropped, checksums checked), hands motion commands to `on_motion` (the harness passes the
@@ -20,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from robot.devices import AttitudeReport, BoardReport, EncoderReport, ImuReport, SpeedReport
-from robot.drivers import x3_protocol as xp
-from robot.emulators._pty import PtyDevice
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.emulators._pty import PtyDevice
 
 log = logging.getLogger(__name__)
 

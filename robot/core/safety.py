@@ -4,7 +4,7 @@ The X3 firmware keeps the last velocity forever (research/hardware.md §1.3), so
 DESIGN.md "Safety" live here, in one pure state machine:
 
 1. an e-stop latch outranks everything until it is released;
-   an autonomy hold (robot/supervision.py: presence lost, LiDAR dropout, stuck, ...) stops an
+   an autonomy hold (robot/features/supervision.py: presence lost, LiDAR dropout, stuck, ...) stops an
    autonomous source until the operator resumes (`decide(..., hold=True)`);
 2. input silent past `safety.input_timeout_s` (pad unplugged, terminal gone, UI frozen) → zero;
 3. a disconnected source → zero;

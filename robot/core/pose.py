@@ -69,7 +69,7 @@ class ScanMatchEstimator:
         params: front-end tuning (default: live, one core at 10 Hz).
         laser_mount: base_link → laser (the RPLIDAR's place on the robot).
         prior_map: a saved map to match against from the first scan on (a site's floor map,
-            `robot.sitelocalize`); None: the map starts empty and the first scan defines it.
+            `robot.features.sitelocalize`); None: the map starts empty and the first scan defines it.
         motion_filter: match only the scans it lets through (the others are predicted from
             odometry); None: match every scan.
     """

@@ -17,7 +17,7 @@ Time: `hw.clock` is the simulator's clock. With a WallClock sim it is the wall t
 SimClock the physics thread moves it at wall rate. Pass it to the real drivers and the session so
 every stamp (board, lidar, the simulator's WiFi scans and ground truth) is on one time line.
 
-WiFi (`wifi=`): "iw" (default) starts D2's iw stand-in (robot/emulators/iw_standin.py: an `iw`
+WiFi (`wifi=`): "iw" (default) starts D2's iw stand-in (robot/devices/emulators/iw_standin.py: an `iw`
 executable answering from the simulator's radio), so the real IwScanner runs `iw dev wlan0 scan`
 as a subprocess and parses real iw text; "sim" hands the simulator's own scanner to the stack
 instead (no subprocesses; backend "sim" in the bag).
@@ -35,12 +35,12 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from robot.clock import Clock
 from robot.config import Config, replace_section
+from robot.core.clock import Clock
 from robot.devices import Devices, Twist
-from robot.drivers import x3_protocol as xp
-from robot.emulators.s2_emulator import S2Emulator
-from robot.emulators.x3_emulator import X3Emulator
+from robot.devices.drivers import x3_protocol as xp
+from robot.devices.emulators.s2_emulator import S2Emulator
+from robot.devices.emulators.x3_emulator import X3Emulator
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,7 @@ class EmulatedHardware:
     _thread: threading.Thread | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _built: list[Devices] = field(default_factory=list)
-    iw_standin: Any = None  # robot.emulators.iw_standin.IwStandin when wifi="iw"
+    iw_standin: Any = None  # robot.devices.emulators.iw_standin.IwStandin when wifi="iw"
 
     def devices(self, *, ground_truth: bool = True) -> Devices:
         """The REAL driver stack on the emulated ports (opens them; see build_real_devices).
@@ -71,7 +71,7 @@ class EmulatedHardware:
             ground_truth: also hand over the simulator's ground truth (no real robot has it; it
                 makes /sim/ground_truth part of the bag so estimates can be scored).
         """
-        from robot.drivers.build import build_real_devices
+        from robot.devices.drivers.build import build_real_devices
 
         wifi = self.sim.devices().wifi if self.config.wifi.backend == "sim" else None
         devices = build_real_devices(self.config, self.clock, wifi=wifi)
@@ -168,7 +168,7 @@ def start_emulated_hardware(
         new = replace_section(new, "lidar", backend="none")
     standin = None
     if wifi == "iw":
-        from robot.emulators.iw_standin import start_iw_standin
+        from robot.devices.emulators.iw_standin import start_iw_standin
 
         new, standin = start_iw_standin(sim, new)
     else:
@@ -204,7 +204,7 @@ def start_emulated_robot(
         world: a loaded world (default: [sim] world, or the packaged office).
         wifi, options: passed to `start_emulated_hardware`.
     """
-    from robot.clock import WallClock
+    from robot.core.clock import WallClock
     from robot.factory import load_sim_world
     from robot.sim import SimRobot
 
@@ -247,10 +247,10 @@ def emulated_survey(
     Raises:
         InputError: `out` exists already.
     """
-    from robot.autopilot import Autopilot
+    from robot.core.session import SurveySession
     from robot.factory import build_estimator, load_sim_world
+    from robot.features.autopilot import Autopilot
     from robot.runner import RealtimeRunner
-    from robot.session import SurveySession
 
     out = Path(out).expanduser()
     if out.exists():
@@ -316,7 +316,7 @@ def config_overrides_toml(config: Config) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m robot.emulators.harness [--write CONFIG.toml] [--seconds S]`: run the emulated
+    """`python -m robot.devices.emulators.harness [--write CONFIG.toml] [--seconds S]`: run the emulated
     robot (simulator + X3 board + S2 on ptys + iw stand-in) for another process to drive, e.g.
     `wifi-survey drive --config CONFIG.toml`. Prints the config lines; Ctrl-C (or SIGTERM) ends it.
     """
@@ -325,7 +325,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from robot.config import load_config
 
-    parser = argparse.ArgumentParser(prog="python -m robot.emulators.harness", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m robot.devices.emulators.harness",
+                                     description=main.__doc__)
     parser.add_argument("--config", help="config file to start from ([sim] world and seed)")
     parser.add_argument("--write", help="write the [robot]/[lidar]/[wifi] lines to this TOML file")
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: until Ctrl-C)")

@@ -1,7 +1,7 @@
 """Start a session in a site's saved floor map: global localization, the operator's word, tracking.
 
 A robot on a floor that a site has mapped (issue 12) need not start where the map was started.
-`SitePoseEstimator` is the live lidar estimator (`robot.pose.ScanMatchEstimator`) seeded with the
+`SitePoseEstimator` is the live lidar estimator (`robot.core.pose.ScanMatchEstimator`) seeded with the
 floor's map, with a start-up phase in front of it:
 
 1. **localizing** — the first scan (the robot at rest) is matched against the whole map and every
@@ -36,8 +36,8 @@ from pipeline.slam.occupancy import OccupancyGrid
 from pipeline.slam.prior_map import PriorMapGrid
 from pipeline.slam.scan import scan_points
 from pipeline.slam.se2 import compose, inverse, transform_points, wrap
+from robot.core.pose import ScanMatchEstimator
 from robot.devices import LaserScanData, Pose2D
-from robot.pose import ScanMatchEstimator
 
 NUDGE_M = 0.10  # one arrow key moves the proposed pose this far (m) ...
 NUDGE_RAD = math.radians(5.0)  # ... one [ / ] turns it this much

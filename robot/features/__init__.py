@@ -1,0 +1,2 @@
+"""Survey features built on the core session: the autopilot and its planner, grid mode,
+calibration, the scan-aware speed governor, supervision, and site localization."""

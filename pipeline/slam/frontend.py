@@ -89,17 +89,18 @@ class SlamParams:
             voxel=0.03,
             max_points=1200,
             map_voxel=0.01,
-            # Measured on the 20-minute corridor (docs/slam-speed.md): every 8th point clearing its
-            # whole ray and every point its last 0.3 m, and the search skipped while tracking,
-            # 189 → 110 s CPU, ATE 3.85 → 3.35 cm; office 0.54 → 0.55 cm.
-            free_ray_stride=8,
-            free_tail=0.3,
+            # Every point clears its whole ray and every scan is searched: the faster settings
+            # (every 8th ray + 0.3 m tails, search only when lost: 2× less CPU, docs/slam-speed.md)
+            # cost the whole-floor survey 3.62 → 5.53 cm ATE (the search alone → 5.08 cm) for the
+            # same corridor result (1.78 vs 1.77 cm) — docs/slam.md, "The merged tree".
+            free_ray_stride=1,
+            free_tail=0.0,
             linear_window=0.15,
             angular_window=math.radians(4.0),
             angular_step=math.radians(0.5),
             coarse=2,
             iterations=20,
-            search_only_when_lost=True,
+            search_only_when_lost=False,
         )
 
 

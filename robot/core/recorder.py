@@ -297,8 +297,8 @@ class _Durability:
         if self.fsync and not self._dir_synced:
             # The bag's directory entries (new directory, new files) must be durable too, or a
             # power cut soon after the start could leave fsynced data that no name points to.
-            fsync_dir(self.writer.path)
-            fsync_dir(self.writer.path.parent)
+            fsync_path(self.writer.path)
+            fsync_path(self.writer.path.parent)
             self._dir_synced = True
         if self.storage == "sqlite3":
             store.conn.commit()
@@ -317,8 +317,8 @@ class _Durability:
             conn.execute("PRAGMA journal_mode=DELETE")
 
 
-def fsync_dir(path: Path) -> None:
-    """fsync a directory (its entries: files created or renamed in it). Best effort."""
+def fsync_path(path: Path) -> None:
+    """fsync a file, or a directory (its entries: files created or renamed in it). Best effort."""
     with contextlib.suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
         try:
@@ -331,13 +331,8 @@ def fsync_tree(path: Path) -> None:
     """fsync every file of a bag directory, then the directory itself (after a clean close)."""
     for p in path.iterdir():
         if p.is_file():
-            with contextlib.suppress(OSError):
-                fd = os.open(p, os.O_RDONLY)
-                try:
-                    os.fsync(fd)
-                finally:
-                    os.close(fd)
-    fsync_dir(path)
+            fsync_path(p)
+    fsync_path(path)
 
 
 def bag_size(path: Path) -> int:

@@ -45,7 +45,7 @@ from pipeline import schema
 from pipeline.errors import BagError
 from pipeline.mcapscan import McapScan, NotMcap, scan_mcap
 from pipeline.sqlitelog import JOURNAL, WAL, applied_copy, message_count, pending_log
-from robot.core.recorder import DEFAULT_VERSION, fsync_dir
+from robot.core.recorder import DEFAULT_VERSION, fsync_path
 
 OUR_DISTRO = "rosbags"  # what rosbags (and so our recorder) writes as ros_distro / schema distro
 _V9_QOS = re.compile(r"history:\s*[a-z_]+")  # version 9 writes QoS policies by name, earlier ones as numbers
@@ -250,7 +250,7 @@ def _write_metadata(bag: Path, meta: dict[str, Any]) -> None:
         fh.flush()
         os.fsync(fh.fileno())  # the rename below must never expose an empty file after a power cut
     tmp.replace(bag / "metadata.yaml")
-    fsync_dir(bag)
+    fsync_path(bag)
 
 
 def _dump_inner(meta: dict[str, Any]) -> str:
@@ -469,7 +469,7 @@ def _rebuild_mcap(bag: Path, state: _Storage, version: int) -> None:
                        "the bag was left as it is") from None
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
-    fsync_dir(bag)
+    fsync_path(bag)
 
 
 def _crashed_name(file: Path) -> Path:

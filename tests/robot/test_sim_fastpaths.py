@@ -142,29 +142,32 @@ def test_batched_writes_store_what_row_by_row_writes_stored(tmp_path: Path, stor
 
 
 # Per-topic (count, sha256 of stamp + bytes of every message) of `_survey_digests(4.0)`, computed in
-# an export of commit c2b4348 (before the speed-up) on this development machine.
-C2B4348_DIGESTS = {
-    "/battery": (4, "d99298dc93e888c62621e979"),
-    "/cmd_vel": (81, "b1da00d4142db85fc526cfe3"),
-    "/imu/data_raw": (100, "941998fe93a2aa6a843c9de0"),
-    "/odom": (99, "c3e95b6c6ebd61ede1ee7ccf"),
-    "/scan": (40, "62ebefd74291807926217049"),
-    "/sim/ground_truth": (400, "97360dd1a3ec0d01e0e48cdb"),
-    "/survey/event": (2, "f7b98e47fc990a173ca59968"),
-    "/survey/pose": (99, "e10b938bfb4b8ca1c4fe39f4"),
+# an export of commit 6c92669 (branch h25: the serialization and recorder before the speed-up, with
+# the autopilot's cover route of today — c2b4348's digests matched the speed-up too, but its
+# autopilot drives another path) on this development machine:
+#   git archive 6c92669 | tar -x -C DIR; PYTHONPATH=DIR python -c "...(_survey_digests)..."
+BEFORE_SPEEDUP_DIGESTS = {
+    "/battery": (4, "4b2f9bd6b4dc52fe8cb60ec3"),
+    "/cmd_vel": (81, "b296d9f766b16df3ea618902"),
+    "/imu/data_raw": (100, "44d1442d376fc55aad48a0c6"),
+    "/odom": (99, "a9979ab31be0f2ce1dc753db"),
+    "/scan": (40, "61abf2e9a344fa79b2deeedc"),
+    "/sim/ground_truth": (400, "6580fcdfd333edff79f90932"),
+    "/survey/event": (2, "a7651ad2c827772d5b6d1d61"),
+    "/survey/pose": (99, "ecd2bee7d87ac39ff6f734ac"),
     "/survey/speed_cap": (2, "926c2859d9215a5893d7924d"),
-    "/tf": (139, "26c7dde2a4e4ecd771723523"),
+    "/tf": (139, "29bbb433275e9d85c9e46256"),
     "/tf_static": (1, "911ecbe1c53f3bf0793f1e03"),
-    "/wifi/scan": (4, "891616a5d4dd33db81532de7"),
+    "/wifi/scan": (4, "14920b74ae498c37c48fd3ba"),
 }
 
 
 def _survey_digests(seconds: float, bag: Path) -> tuple[dict[str, tuple[int, str]], dict[str, int]]:
     cfg = replace_section(replace_section(Config(), "sim", seed=3), "lidar", pose_estimator="odom")
     result = headless_survey(cfg, seconds, bag)
-    # the summary `simulate` prints, as c2b4348 computed it (the true path crossed 2 of 233 cells)
+    # the summary `simulate` prints, as 6c92669 computed it (the true path crossed 2 of 233 cells)
     assert (result.path_coverage_pct, result.reachable_cells, result.scans) == (200 / 233, 233, 4)
-    assert result.distance_m == 0.4016141742601481
+    assert result.distance_m == 0.2845077068184888
     digests: dict[str, hashlib._Hash] = {}
     with Reader(bag) as reader:
         for conn, t, data in reader.messages():
@@ -177,4 +180,4 @@ def _survey_digests(seconds: float, bag: Path) -> tuple[dict[str, tuple[int, str
 def test_headless_survey_bag_is_byte_identical_to_the_tree_before_the_speedup(tmp_path: Path) -> None:
     digests, counts = _survey_digests(4.0, tmp_path / "bag")
     assert counts["/joy"] == 0 and math.isclose(counts["/sim/ground_truth"], 400)
-    assert digests == C2B4348_DIGESTS
+    assert digests == BEFORE_SPEEDUP_DIGESTS

@@ -10,8 +10,11 @@ from pathlib import Path
 
 from benchmarks.reliability.campaign import Case, Run, Workspace
 
-BAD_BOUNDS = ["0,0,1", "0,0,0,1", "nan,0,1,1", "0,0;1", "1,1;1,1;1,1x", "", "inf,0,1,1"]
-BAD_CONFIG = ["[[0, 0]]", "[[0, 0], [0, 1]]", '"0,0,1,1"', "[[0, 0, 0], [1, 1, 1]]", "[[0, nan], [1, 1]]"]
+# the last two of each: a bow tie and three corners on a line (accepted before robot/features/bounds.py)
+BAD_BOUNDS = ["0,0,1", "0,0,0,1", "nan,0,1,1", "0,0;1", "1,1;1,1;1,1x", "", "inf,0,1,1",
+              "0,0;2,2;2,0;0,2", "0,0;1,0;2,0"]
+BAD_CONFIG = ["[[0, 0]]", "[[0, 0], [0, 1]]", '"0,0,1,1"', "[[0, 0, 0], [1, 1, 1]]", "[[0, nan], [1, 1]]",
+              "[[0, 0], [2, 2], [2, 0], [0, 2]]", "[[0, 0], [1, 0], [2, 0]]"]
 
 
 def _nothing_made(out: Path):

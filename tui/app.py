@@ -40,9 +40,23 @@ PALETTE_ACTIONS: tuple[tuple[str, str, str], ...] = (
     ("Grid mode", "Ground-truth grid points (key: g)", "grid_mode"),
     ("Autopilot", "Let the robot cover the survey area by itself; any drive key takes over (key: a)",
      "autopilot"),
+    ("Bounds", "Draw the autopilot's area on the map (key: b)", "bounds"),
     ("Results", "Show the last results (key: w)", "results"),
     ("Help", "All keys (key: ?)", "help"),
 )
+# with `drive --site`, `e` and `t` work on the whole floor (tui/screens/site_train.py)
+SITE_PALETTE_HELP: dict[str, str] = {
+    "export": "Export the whole floor: every session of the site's floor merged → one CSV (key: e)",
+    "train": "Train on some of the floor's sessions, test on a held-out one (key: t)",
+}
+
+
+def palette_actions(site_open: bool) -> tuple[tuple[str, str, str], ...]:
+    """The command palette's survey actions (title, help, action), worded for a site when one is open."""
+    if not site_open:
+        return PALETTE_ACTIONS
+    return tuple((title, SITE_PALETTE_HELP.get(action, help_text), action)
+                 for title, help_text, action in PALETTE_ACTIONS)
 
 
 @dataclass
@@ -262,7 +276,7 @@ class SurveyApp(App[None]):
         yield SystemCommand("E-STOP", "Latch the e-stop: the robot stops (key: space)", self.action_estop)
         yield SystemCommand("Release e-stop", "Allow driving again (key: ctrl+r)", self.action_release_estop)
         if isinstance(screen, SurveyScreen):
-            for title, help_text, action in PALETTE_ACTIONS:
+            for title, help_text, action in palette_actions(self.backend.site is not None):
                 if screen.check_action(action, ()) is True:
                     yield SystemCommand(title, help_text, getattr(screen, f"action_{action}"))
         yield from super().get_system_commands(screen)

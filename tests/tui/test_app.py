@@ -565,6 +565,17 @@ async def test_command_palette_lists_survey_actions(app_factory) -> None:
         assert app.backend.session.recording
 
 
+def test_the_palette_words_export_and_train_for_a_site_when_one_is_open() -> None:
+    from tui.app import palette_actions
+
+    plain = {action: text for _, text, action in palette_actions(False)}
+    site = {action: text for _, text, action in palette_actions(True)}
+    assert "last bag" in plain["export"] and "whole floor" in site["export"]
+    assert "held-out" in site["train"] and "held-out" not in plain["train"]
+    assert {a: t for a, t in site.items() if a not in ("export", "train")} == \
+        {a: t for a, t in plain.items() if a not in ("export", "train")}
+
+
 def test_drive_verb_rejects_bad_input_in_one_line(tmp_path: Path, capsys, monkeypatch) -> None:
     from tui.cli import main
 

@@ -74,7 +74,7 @@ def offline_plan_s(world: Any, config: Config) -> tuple[float, int, float]:
     start = grid.nearest_free(sx, sy) or (sx, sy)
     targets = cell_targets(grid, spec, reach)
     length = path_length(sweep_route(grid, spec, targets, start))
-    tour, cells = cover_route(grid, spec, reachable_mask(grid, start), reach, start, budget_s=2.0)
+    tour, cells = cover_route(grid, spec, reachable_mask(grid, start), reach, start, max_steps=10**6)
     if len(cells) >= len(targets):  # the tour counts only when it visits as many cells
         length = min(length, path_length(tour))
     n = int(reach.sum())

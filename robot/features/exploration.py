@@ -21,7 +21,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -40,6 +39,10 @@ OCCUPIED_P = 0.8  # ≈ two hits net (log-odds 0.9 each)
 # scan or two lost to them): the cover route takes one only where the two straight steps round the
 # corner are blocked.
 DIAGONAL_PENALTY = 1.5
+# 2-opt work bound (tour positions tried, each against all later ones): the office's 229 cells
+# converge within it (≈ 50 ms of one core here); the hall's 771 stop at it (≈ 140 ms, a tour 1.3 %
+# longer than converged). It replaced a 50 ms CPU budget, which made the route depend on the load.
+COVER_ORDER_STEPS = 2000
 DETOUR_CELLS = 3.0  # two neighbouring cells' points that do not see each other: joined by A* up to this
 _CELL_STEPS = ((1, 0, 1.0), (0, 1, 1.0), (1, 1, DIAGONAL_PENALTY), (1, -1, DIAGONAL_PENALTY))
 FRONTIER_MIN_CELLS = 7  # a frontier narrower than the robot (0.35 m on the 5 cm map) leads nowhere
@@ -434,10 +437,12 @@ def sweep_route(grid: PlanGrid, spec: GridSpec, targets: dict[Cell, Point], star
     return dedupe(route)
 
 
-def cover_order(dist: np.ndarray, budget_s: float = 0.05) -> list[int]:
+def cover_order(dist: np.ndarray, max_steps: int = COVER_ORDER_STEPS) -> list[int]:
     """An open travelling-salesman order over the nodes of `dist` ((n, n) path lengths, finite),
     starting at node 0 and ending anywhere: nearest neighbour, then 2-opt moves (reverse a stretch
-    of the tour when that shortens it) until none helps or `budget_s` of CPU is spent."""
+    of the tour when that shortens it) until none helps or `max_steps` tour positions were tried
+    (each against every later one, vectorised). A bound in work, not in CPU time, so the order —
+    and a seeded simulation — is the same on every machine and under any load."""
     n = len(dist)
     if n <= 2:
         return list(range(n))
@@ -450,11 +455,14 @@ def cover_order(dist: np.ndarray, budget_s: float = 0.05) -> list[int]:
         tour.append(nxt)
         seen[nxt] = True
     t = np.array(tour)
-    deadline = time.process_time() + budget_s
+    steps = 0
     improved = True
-    while improved and time.process_time() < deadline:
+    while improved and steps < max_steps:
         improved = False
         for i in range(1, n - 1):
+            if steps >= max_steps:
+                break
+            steps += 1
             # reverse t[i..j]: edges (t[i-1], t[i]) and (t[j], t[j+1]) become (t[i-1], t[j]), (t[i], t[j+1])
             a, b = t[i - 1], t[i]
             js = np.arange(i + 1, n)
@@ -473,7 +481,7 @@ def cover_order(dist: np.ndarray, budget_s: float = 0.05) -> list[int]:
 
 
 def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.ndarray, start: Point,
-                budget_s: float = 0.05) -> tuple[list[Point], set[Cell]]:
+                max_steps: int = COVER_ORDER_STEPS) -> tuple[list[Point], set[Cell]]:
     """A route from `start` through one reachable point of every `wanted` coverage cell (spec-shaped
     bool), in a short order, and the cells it is planned to visit.
 
@@ -536,7 +544,7 @@ def cover_route(grid: PlanGrid, spec: GridSpec, reach: np.ndarray, wanted: np.nd
     keep = np.flatnonzero(ok)
     if len(keep) <= 1:
         return [start], set()
-    order = cover_order(sub[np.ix_(keep, keep)], budget_s)
+    order = cover_order(sub[np.ix_(keep, keep)], max_steps)
     seq = [int(keep[k]) for k in order]  # indices into `sources`
     def point(v: int) -> Point:
         return pts[v] if v < n else start

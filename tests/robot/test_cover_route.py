@@ -40,7 +40,7 @@ def test_cover_order_improves_a_random_tour_to_within_a_tenth_of_the_best() -> N
     pts = rng.uniform(0, 3, size=(9, 2))
     dist = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
     best = min(tour_length(dist, [0, *p]) for p in itertools.permutations(range(1, 9)))
-    got = tour_length(dist, cover_order(dist, budget_s=1.0))
+    got = tour_length(dist, cover_order(dist, max_steps=10**6))
     assert best <= got <= 1.1 * best
 
 
@@ -209,3 +209,23 @@ def test_planner_only_office_survey_covers_most_cells_in_the_offline_plans_time(
     best = offline_plan_s(world, Config())[0]
     _t, share = _planner_only_survey(world, 1.3 * best)
     assert share >= 0.85
+
+
+def test_cover_order_is_the_same_under_any_load(monkeypatch) -> None:
+    """The order (and so a seeded simulation's route) does not depend on CPU time: a clock that
+    races ahead, as on a loaded machine, changes nothing, and the tour is 2-opt optimal."""
+    import time
+
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(0, 10, size=(60, 2))
+    dist = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    calm = cover_order(dist)
+    ticks = iter(range(10**9))
+    monkeypatch.setattr(time, "process_time", lambda: float(next(ticks)))  # a second per call
+    assert cover_order(dist) == calm
+    t = calm
+    for i in range(1, len(t) - 1):  # no reversal of t[i..j] shortens the open tour
+        for j in range(i + 1, len(t)):
+            old = dist[t[i - 1], t[i]] + (dist[t[j], t[j + 1]] if j + 1 < len(t) else 0.0)
+            new = dist[t[i - 1], t[j]] + (dist[t[i], t[j + 1]] if j + 1 < len(t) else 0.0)
+            assert old - new <= 1e-9
